@@ -1,0 +1,4 @@
+//! `swarm-coordinator`: the optional coordinator of the swarm.
+//!
+//! A library first (pure assignment and trajectory code), with the Zenoh
+//! service in [`service`] behind the `runtime` feature.

@@ -1,0 +1,15 @@
+//! Pure foundations shared by every crate of the swarm runtime.
+//!
+//! * [`so3`] — the one SO(3) / unit-quaternion helper module of the project
+//!   (hat/vee, exponential and logarithm maps, the contract's scalar-first
+//!   quaternion order).
+//! * [`vehicle`] — vehicle description files (TOML, SI units in key names).
+//!
+//! Nothing here does I/O except the explicit `load` functions that read a
+//! file the caller names.
+
+pub mod so3;
+pub mod vehicle;
+
+/// Standard gravity, m/s². World frame is z-up, gravity is `(0, 0, -G)`.
+pub const G: f64 = 9.81;

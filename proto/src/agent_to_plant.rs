@@ -1,0 +1,55 @@
+//! Agent → plant, on `swarm/{ns}/agent/{id}/actuators`: the join handshake
+//! and one actuator command per tick, with the telemetry the plant needs to
+//! score the run (estimate and reference at the tick's time).
+
+use serde::{Deserialize, Serialize};
+
+/// What an agent sends to the plant.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum AgentToPlant {
+    /// Sent repeatedly after start until the first sensor frame arrives; the
+    /// plant adds the agent to the lockstep barrier when it sees it.
+    Join(Join),
+    /// The command for one tick.
+    Actuators(Actuators),
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Join {
+    pub schema: u16,
+    pub id: u32,
+    /// Vehicle name the agent believes it drives (checked by the plant).
+    pub vehicle: String,
+}
+
+/// Actuator set-points.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum ActuatorCommand {
+    /// Commanded rotor speeds, rad/s, rotors numbered as in the vehicle file.
+    Rotors { speeds_rad_s: [f64; 4] },
+}
+
+/// Telemetry carried with every command, used only for scoring and logs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Telemetry {
+    /// Estimated position at the tick's time, m.
+    pub p_est: [f64; 3],
+    /// Diagonal of the position covariance, m².
+    pub p_var: [f64; 3],
+    /// Reference position at the tick's time, when tracking one, m.
+    pub p_ref: Option<[f64; 3]>,
+    /// Current mode (`landed`, `takeoff`, `hover`, `track`, `land`, ...).
+    pub mode: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Actuators {
+    pub schema: u16,
+    pub id: u32,
+    /// The tick of the sensor frame this answers.
+    pub tick: u64,
+    pub command: ActuatorCommand,
+    pub telemetry: Telemetry,
+}

@@ -1,0 +1,43 @@
+//! Coordinator queries. The CAPT request and replies are fixed by
+//! CONTRACT.md (no `schema` field in the request: outside clients write it).
+
+use serde::{Deserialize, Serialize};
+
+/// `swarm/{ns}/coordinator/capt` request (CONTRACT.md).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CaptRequest {
+    pub starts: Vec<[f64; 3]>,
+    pub goals: Vec<[f64; 3]>,
+    /// Robot radius R, m.
+    pub radius: f64,
+    /// Speed limit, m/s.
+    #[serde(default)]
+    pub v_max: Option<f64>,
+}
+
+/// CAPT reply for a valid request (CONTRACT.md).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CaptReply {
+    pub assignment: Vec<usize>,
+    pub cost: f64,
+    pub duration_s: f64,
+    pub min_separation_m: f64,
+    pub safe: bool,
+}
+
+/// Error payload of `reply_err` (CONTRACT.md).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ErrorReply {
+    pub error: String,
+}
+
+/// `swarm/{ns}/coordinator/health` reply.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Health {
+    pub schema: u16,
+    pub service: String,
+    pub version: String,
+    pub uptime_s: f64,
+    /// What this coordinator serves (names of its queryables).
+    pub serves: Vec<String>,
+}

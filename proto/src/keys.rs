@@ -1,0 +1,223 @@
+//! Every key expression of the runtime is built here, and only here.
+//!
+//! All keys live under `swarm/{ns}/`. The table with publishers, subscribers,
+//! rates and types is `docs/KEYS.md`; the tests below check that no two keys
+//! of different purpose can ever intersect.
+
+use std::fmt;
+
+/// Error for a namespace or identifier that cannot be a key chunk.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("invalid {what} '{value}': use letters, digits, '-' or '_' (1..=64 characters)")]
+pub struct KeyError {
+    pub what: &'static str,
+    pub value: String,
+}
+
+/// Check that `s` is a safe single key chunk (no `/`, wildcards or `$`).
+pub fn validate_chunk(what: &'static str, s: &str) -> Result<(), KeyError> {
+    let ok = !s.is_empty()
+        && s.len() <= 64
+        && s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+    if ok {
+        Ok(())
+    } else {
+        Err(KeyError {
+            what,
+            value: s.to_string(),
+        })
+    }
+}
+
+/// Agent identifier: a small unsigned integer, unique within a namespace.
+pub type AgentId = u32;
+
+/// Key builder for one namespace.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Keys {
+    ns: String,
+}
+
+impl fmt::Display for Keys {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "swarm/{}", self.ns)
+    }
+}
+
+impl Keys {
+    pub fn new(ns: &str) -> Result<Self, KeyError> {
+        validate_chunk("namespace", ns)?;
+        Ok(Self { ns: ns.to_string() })
+    }
+
+    pub fn ns(&self) -> &str {
+        &self.ns
+    }
+
+    /// `swarm/{ns}/agent/{id}/state` — the agent's own estimate (CONTRACT).
+    pub fn agent_state(&self, id: AgentId) -> String {
+        format!("swarm/{}/agent/{id}/state", self.ns)
+    }
+
+    /// Subscription to every agent's state.
+    pub fn agent_state_all(&self) -> String {
+        format!("swarm/{}/agent/*/state", self.ns)
+    }
+
+    /// `swarm/{ns}/agent/{id}/sensors` — plant → agent sensor frame (lockstep tick).
+    pub fn agent_sensors(&self, id: AgentId) -> String {
+        format!("swarm/{}/agent/{id}/sensors", self.ns)
+    }
+
+    /// `swarm/{ns}/agent/{id}/actuators` — agent → plant join and commands.
+    pub fn agent_actuators(&self, id: AgentId) -> String {
+        format!("swarm/{}/agent/{id}/actuators", self.ns)
+    }
+
+    /// Subscription to every agent's actuator messages (the plant's).
+    pub fn agent_actuators_all(&self) -> String {
+        format!("swarm/{}/agent/*/actuators", self.ns)
+    }
+
+    /// `swarm/{ns}/agent/{id}/command` — operator → one agent.
+    pub fn agent_command(&self, id: AgentId) -> String {
+        format!("swarm/{}/agent/{id}/command", self.ns)
+    }
+
+    /// `swarm/{ns}/agents/command` — operator → every agent.
+    pub fn broadcast_command(&self) -> String {
+        format!("swarm/{}/agents/command", self.ns)
+    }
+
+    /// Liveliness token of an agent process.
+    pub fn agent_alive(&self, id: AgentId) -> String {
+        format!("swarm/{}/alive/agent/{id}", self.ns)
+    }
+
+    /// Liveliness subscription for every agent.
+    pub fn agent_alive_all(&self) -> String {
+        format!("swarm/{}/alive/agent/*", self.ns)
+    }
+
+    /// Liveliness token of the plant / coordinator.
+    pub fn plant_alive(&self) -> String {
+        format!("swarm/{}/alive/plant", self.ns)
+    }
+
+    pub fn coordinator_alive(&self) -> String {
+        format!("swarm/{}/alive/coordinator", self.ns)
+    }
+
+    /// `swarm/{ns}/plant/clock` — simulation time, 10 Hz.
+    pub fn plant_clock(&self) -> String {
+        format!("swarm/{}/plant/clock", self.ns)
+    }
+
+    /// `swarm/{ns}/plant/events` — contacts, landings, joins and leaves.
+    pub fn plant_events(&self) -> String {
+        format!("swarm/{}/plant/events", self.ns)
+    }
+
+    /// `swarm/{ns}/plant/control` — queryable: report, spawn, stop.
+    pub fn plant_control(&self) -> String {
+        format!("swarm/{}/plant/control", self.ns)
+    }
+
+    /// `swarm/{ns}/coordinator/capt` — CAPT queryable (CONTRACT).
+    pub fn coordinator_capt(&self) -> String {
+        format!("swarm/{}/coordinator/capt", self.ns)
+    }
+
+    /// `swarm/{ns}/coordinator/health` — health queryable.
+    pub fn coordinator_health(&self) -> String {
+        format!("swarm/{}/coordinator/health", self.ns)
+    }
+
+    /// Parse the agent id out of a concrete agent key
+    /// (`swarm/{ns}/agent/{id}/...` or `swarm/{ns}/alive/agent/{id}`).
+    pub fn agent_id_of(&self, key: &str) -> Option<AgentId> {
+        let rest = key.strip_prefix("swarm/")?.strip_prefix(self.ns.as_str())?;
+        let rest = rest
+            .strip_prefix("/agent/")
+            .or_else(|| rest.strip_prefix("/alive/agent/"))?;
+        rest.split('/').next()?.parse().ok()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Chunk-wise intersection of two key expressions with `*` wildcards
+    /// (enough for the keys built here, which use no `**`).
+    fn intersects(a: &str, b: &str) -> bool {
+        let (a, b): (Vec<_>, Vec<_>) = (a.split('/').collect(), b.split('/').collect());
+        a.len() == b.len() && a.iter().zip(&b).all(|(x, y)| x == y || *x == "*" || *y == "*")
+    }
+
+    fn all(k: &Keys) -> Vec<(&'static str, String)> {
+        vec![
+            ("state", k.agent_state(3)),
+            ("state_all", k.agent_state_all()),
+            ("sensors", k.agent_sensors(3)),
+            ("actuators", k.agent_actuators(3)),
+            ("actuators_all", k.agent_actuators_all()),
+            ("command", k.agent_command(3)),
+            ("broadcast", k.broadcast_command()),
+            ("alive", k.agent_alive(3)),
+            ("alive_all", k.agent_alive_all()),
+            ("plant_alive", k.plant_alive()),
+            ("coord_alive", k.coordinator_alive()),
+            ("clock", k.plant_clock()),
+            ("events", k.plant_events()),
+            ("control", k.plant_control()),
+            ("capt", k.coordinator_capt()),
+            ("health", k.coordinator_health()),
+        ]
+    }
+
+    #[test]
+    fn keys_of_different_purpose_never_intersect() {
+        let k = Keys::new("default").unwrap();
+        let keys = all(&k);
+        // pairs that are meant to match (a wildcard subscription and its keys)
+        let meant = [
+            ("state", "state_all"),
+            ("actuators", "actuators_all"),
+            ("alive", "alive_all"),
+        ];
+        for (i, (na, a)) in keys.iter().enumerate() {
+            for (nb, b) in keys.iter().skip(i + 1) {
+                let ok = meant.contains(&(na, nb)) || meant.contains(&(nb, na));
+                assert_eq!(intersects(a, b), ok, "{na}={a} vs {nb}={b}");
+            }
+        }
+    }
+
+    #[test]
+    fn namespaces_are_isolated() {
+        let a = Keys::new("a").unwrap();
+        let b = Keys::new("b").unwrap();
+        for ((_, x), (_, y)) in all(&a).iter().zip(all(&b).iter()) {
+            assert!(!intersects(x, y));
+        }
+    }
+
+    #[test]
+    fn bad_namespaces_rejected() {
+        for bad in ["", "a/b", "*", "**", "a$b", "x?", "sp ace"] {
+            assert!(Keys::new(bad).is_err(), "{bad}");
+        }
+        assert!(Keys::new("lab-2_test").is_ok());
+    }
+
+    #[test]
+    fn agent_id_parsing() {
+        let k = Keys::new("default").unwrap();
+        assert_eq!(k.agent_id_of(&k.agent_state(17)), Some(17));
+        assert_eq!(k.agent_id_of(&k.agent_alive(5)), Some(5));
+        assert_eq!(k.agent_id_of("swarm/other/agent/5/state"), None);
+        assert_eq!(k.agent_id_of("swarm/default/agent/x/state"), None);
+    }
+}

@@ -1,0 +1,34 @@
+//! Operator → agent commands on `swarm/{ns}/agent/{id}/command` or, for all
+//! agents, `swarm/{ns}/agents/command`. A command with `at_t` is queued and
+//! executed when the agent's simulation time reaches it (so a mission sent
+//! ahead runs deterministically in lockstep); without it, at the next tick.
+
+use crate::trajectory::Trajectory;
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AgentCommand {
+    pub schema: u16,
+    /// Simulation time at which to execute, s; `None` means now.
+    pub at_t: Option<f64>,
+    pub command: CommandKind,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum CommandKind {
+    /// Climb vertically from the current position to `height_m` above it.
+    Takeoff { height_m: f64, duration_s: f64 },
+    /// Descend vertically to the ground and stop the rotors.
+    Land { duration_s: f64 },
+    /// Fly a rest-to-rest straight line to `p`.
+    GoTo {
+        p: [f64; 3],
+        yaw: f64,
+        duration_s: f64,
+    },
+    /// Hold the current position.
+    Hover,
+    /// Follow a trajectory (its `t0_s` is simulation time).
+    FollowTrajectory { trajectory: Trajectory },
+}

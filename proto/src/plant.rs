@@ -1,0 +1,80 @@
+//! The plant's public outputs and its control queryable.
+
+use serde::{Deserialize, Serialize};
+
+/// `swarm/{ns}/plant/clock`, 10 Hz of simulation time.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Clock {
+    pub schema: u16,
+    pub t: f64,
+    pub tick: u64,
+    /// Agents currently in the lockstep barrier.
+    pub agents: Vec<u32>,
+}
+
+/// Something that happened in the world, on `swarm/{ns}/plant/events`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlantEvent {
+    pub schema: u16,
+    pub t: f64,
+    pub event: EventKind,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum EventKind {
+    /// Two vehicles' collision spheres touched.
+    VehicleContact { a: u32, b: u32, distance_m: f64 },
+    /// A vehicle touched a world box.
+    ObstacleContact { id: u32, obstacle: usize },
+    /// A vehicle hit the ground faster than the landing limit.
+    Crash { id: u32, speed_m_s: f64 },
+    /// A vehicle came to rest on the ground.
+    Landed { id: u32 },
+    AgentJoined { id: u32 },
+    AgentLeft { id: u32 },
+}
+
+/// Request on `swarm/{ns}/plant/control`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum PlantRequest {
+    /// The run's statistics so far.
+    Report { schema: u16 },
+    /// End the run after the current tick; replies with the final report.
+    Stop { schema: u16 },
+}
+
+/// Per-agent statistics.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AgentReport {
+    pub id: u32,
+    pub vehicle: String,
+    pub ticks: u64,
+    pub missed_ticks: u64,
+    pub est_rmse_m: f64,
+    pub track_rmse_m: f64,
+    pub track_max_m: f64,
+    pub final_p: [f64; 3],
+    pub final_mode: String,
+    pub collisions: u64,
+    pub crashes: u64,
+}
+
+/// Reply to a [`PlantRequest`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlantReport {
+    pub schema: u16,
+    pub sim_time_s: f64,
+    pub wall_time_s: f64,
+    pub ticks: u64,
+    pub missed_ticks: u64,
+    pub collisions: u64,
+    pub min_separation_m: f64,
+    pub est_rmse_m: f64,
+    pub track_rmse_m: f64,
+    pub agents: Vec<AgentReport>,
+    /// Messages the plant dropped as malformed.
+    pub malformed: u64,
+    pub finished: bool,
+}

@@ -1,0 +1,4 @@
+//! `swarm-plant`: the physics and sensors of every robot.
+//!
+//! The library is pure (dynamics, contacts, sensor models); the `runtime`
+//! feature adds the lockstep Zenoh node.
