@@ -10,3 +10,5 @@
 pub mod control;
 pub mod estimation;
 pub mod planning;
+pub mod formation;
+pub mod ground;

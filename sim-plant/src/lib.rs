@@ -2,3 +2,4 @@
 //!
 //! The library is pure (dynamics, contacts, sensor models); the `runtime`
 //! feature adds the lockstep Zenoh node.
+pub mod ground;

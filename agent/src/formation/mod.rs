@@ -1,0 +1,1 @@
+//! Anonymous, local, neighbour-relative formation behaviour.

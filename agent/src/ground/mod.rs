@@ -1,0 +1,1 @@
+//! The differential-drive ground robot's onboard stack.

@@ -1,0 +1,1 @@
+//! Differential-drive robots, their DC motors, encoders and laser tower.
