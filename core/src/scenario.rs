@@ -1,0 +1,537 @@
+//! Scenario files (TOML): the vehicles, sensors, world and mission of a run.
+//! Read by the launcher, the plant and every agent (each agent picks its own
+//! entry by id). Every numeric key carries its unit. Errors name the file and
+//! the line (from the TOML parser) or the offending entry.
+//!
+//! ```toml
+//! name = "circle"
+//! duration_s = 12.0
+//! [sim]
+//! control_hz = 200.0
+//! [sensors.mocap]
+//! rate_hz = 100.0
+//! [[vehicles]]
+//! id = 0
+//! vehicle = "crazyflie"
+//! p = [0.0, 0.0, 0.0]
+//! [[mission]]
+//! at_s = 0.5
+//! action = { type = "takeoff", height_m = 1.0, duration_s = 2.0 }
+//! ```
+//!
+//! The full reference is `docs/SCENARIOS.md`.
+
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    #[error("cannot read scenario {path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("scenario {path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("scenario {path}: {message}")]
+    Invalid { path: PathBuf, message: String },
+}
+
+fn default_true() -> bool {
+    true
+}
+
+/// Simulation settings.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimConfig {
+    /// Physics integration rate (fixed-step RK4), Hz.
+    pub physics_hz: f64,
+    /// Control (lockstep tick) rate, Hz. Must divide `physics_hz`.
+    pub control_hz: f64,
+    /// Rotor drag and induced inflow on/off.
+    pub aero: bool,
+    /// First-order motor lag on/off.
+    pub motor_lag: bool,
+    /// Seed of every random generator of the run (each component derives its own stream).
+    pub seed: u64,
+    /// In lockstep, how long the plant waits for an agent's command, wall ms.
+    pub tick_timeout_ms: u64,
+    /// Vertical speed above which touching the ground counts as a crash, m/s.
+    pub crash_speed_m_s: f64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            physics_hz: 1000.0,
+            control_hz: 200.0,
+            aero: true,
+            motor_lag: true,
+            seed: 1,
+            tick_timeout_ms: 1000,
+            crash_speed_m_s: 1.0,
+        }
+    }
+}
+
+/// IMU: specific force and angular rate with white noise and bias random walk.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ImuConfig {
+    pub rate_hz: f64,
+    /// Accelerometer white-noise density, (m/s²)/√Hz.
+    pub accel_noise_density: f64,
+    /// Gyro white-noise density, (rad/s)/√Hz.
+    pub gyro_noise_density: f64,
+    /// Accelerometer bias random walk, (m/s³)/√Hz.
+    pub accel_bias_random_walk: f64,
+    /// Gyro bias random walk, (rad/s²)/√Hz.
+    pub gyro_bias_random_walk: f64,
+    /// Initial accelerometer bias σ, m/s².
+    pub accel_bias_init_m_s2: f64,
+    /// Initial gyro bias σ, rad/s.
+    pub gyro_bias_init_rad_s: f64,
+}
+
+impl Default for ImuConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 200.0,
+            accel_noise_density: 2.0e-3,
+            gyro_noise_density: 1.7e-4,
+            accel_bias_random_walk: 3.0e-3,
+            gyro_bias_random_walk: 2.0e-5,
+            accel_bias_init_m_s2: 0.02,
+            gyro_bias_init_rad_s: 0.002,
+        }
+    }
+}
+
+/// Motion-capture pose.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct MocapConfig {
+    #[serde(default = "default_true")]
+    pub enabled: bool,
+    pub rate_hz: f64,
+    /// Position noise σ per axis, m.
+    pub pos_noise_m: f64,
+    /// Attitude noise σ per axis (rotation vector), rad.
+    pub att_noise_rad: f64,
+}
+
+impl Default for MocapConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            rate_hz: 100.0,
+            pos_noise_m: 0.001,
+            att_noise_rad: 0.1f64.to_radians(),
+        }
+    }
+}
+
+/// GPS position and velocity in the local world frame.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct GpsConfig {
+    pub enabled: bool,
+    pub rate_hz: f64,
+    pub pos_noise_m: f64,
+    pub vel_noise_m_s: f64,
+}
+
+impl Default for GpsConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            rate_hz: 10.0,
+            pos_noise_m: 0.3,
+            vel_noise_m_s: 0.1,
+        }
+    }
+}
+
+/// Barometric altitude.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct BaroConfig {
+    pub enabled: bool,
+    pub rate_hz: f64,
+    pub noise_m: f64,
+}
+
+impl Default for BaroConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            rate_hz: 50.0,
+            noise_m: 0.1,
+        }
+    }
+}
+
+/// Sensor suite of a vehicle.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorsConfig {
+    pub imu: ImuConfig,
+    pub mocap: MocapConfig,
+    pub gps: GpsConfig,
+    pub baro: BaroConfig,
+}
+
+/// An axis-aligned box in the world (obstacle, building).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct WorldBox {
+    pub min_m: [f64; 3],
+    pub max_m: [f64; 3],
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct WorldConfig {
+    pub boxes: Vec<WorldBox>,
+}
+
+/// Which state estimate the agent flies on.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum EstimatorKind {
+    /// Ground truth from the plant (controller tests only).
+    Truth,
+    /// Motion-capture pose with IMU-driven velocity filter.
+    #[default]
+    Mocap,
+}
+
+/// One vehicle of the scenario.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct VehicleEntry {
+    pub id: u32,
+    /// Vehicle file name in `sim-plant/vehicles/` (without `.toml`) or a path.
+    pub vehicle: String,
+    /// Initial position, m.
+    #[serde(default)]
+    pub p: [f64; 3],
+    /// Initial yaw, rad.
+    #[serde(default)]
+    pub yaw: f64,
+    #[serde(default)]
+    pub estimator: EstimatorKind,
+}
+
+/// A block of identical vehicles on a grid (expanded into [`VehicleEntry`]s).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct VehicleGroup {
+    pub count: u32,
+    pub vehicle: String,
+    /// First id of the group.
+    #[serde(default)]
+    pub first_id: u32,
+    /// Grid origin, m.
+    #[serde(default)]
+    pub origin_m: [f64; 3],
+    /// Grid spacing, m.
+    pub spacing_m: f64,
+    /// Vehicles per grid row.
+    #[serde(default)]
+    pub columns: Option<u32>,
+    #[serde(default)]
+    pub estimator: EstimatorKind,
+}
+
+/// Which agents a mission step addresses.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+#[serde(untagged)]
+pub enum AgentSelector {
+    #[default]
+    #[serde(skip)]
+    All,
+    Named(String),
+    Ids(Vec<u32>),
+}
+
+/// A mission action; positions are absolute unless `relative` is true, in
+/// which case they are offsets from each agent's initial position.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum MissionAction {
+    Takeoff {
+        height_m: f64,
+        duration_s: f64,
+    },
+    Land {
+        duration_s: f64,
+    },
+    Hover,
+    GoTo {
+        p: [f64; 3],
+        #[serde(default)]
+        yaw: f64,
+        duration_s: f64,
+        #[serde(default)]
+        relative: bool,
+    },
+    /// A horizontal circle (`center_m` relative to the agent start if
+    /// `relative`), entered with a smooth speed ramp.
+    Circle {
+        center_m: [f64; 3],
+        radius_m: f64,
+        period_s: f64,
+        laps: f64,
+        #[serde(default = "default_ramp")]
+        ramp_s: f64,
+        #[serde(default)]
+        relative: bool,
+    },
+    /// A figure eight (Lissajous 1:2) of half-widths `size_m` about `center_m`.
+    FigureEight {
+        center_m: [f64; 3],
+        size_m: [f64; 2],
+        period_s: f64,
+        laps: f64,
+        #[serde(default = "default_ramp")]
+        ramp_s: f64,
+        #[serde(default)]
+        relative: bool,
+    },
+}
+
+fn default_ramp() -> f64 {
+    1.0
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct MissionStep {
+    /// Simulation time of the step, s.
+    pub at_s: f64,
+    #[serde(default = "all_agents")]
+    pub agents: AgentSelector,
+    pub action: MissionAction,
+}
+
+fn all_agents() -> AgentSelector {
+    AgentSelector::All
+}
+
+/// A whole scenario file.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    pub name: String,
+    /// Simulation time after which the run ends, s.
+    pub duration_s: f64,
+    #[serde(default)]
+    pub description: String,
+    #[serde(default)]
+    pub sim: SimConfig,
+    #[serde(default)]
+    pub sensors: SensorsConfig,
+    #[serde(default)]
+    pub world: WorldConfig,
+    #[serde(default)]
+    pub vehicles: Vec<VehicleEntry>,
+    #[serde(default)]
+    pub groups: Vec<VehicleGroup>,
+    #[serde(default)]
+    pub mission: Vec<MissionStep>,
+}
+
+impl Scenario {
+    pub fn from_toml(text: &str, origin: &Path) -> Result<Self, ScenarioError> {
+        let mut s: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+            path: origin.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        s.expand_groups();
+        s.validate(origin)?;
+        Ok(s)
+    }
+
+    pub fn load(path: &Path) -> Result<Self, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml(&text, path)
+    }
+
+    /// Replace `groups` by the vehicle entries they describe.
+    fn expand_groups(&mut self) {
+        for g in std::mem::take(&mut self.groups) {
+            let cols = g
+                .columns
+                .unwrap_or_else(|| (g.count as f64).sqrt().ceil().max(1.0) as u32);
+            for k in 0..g.count {
+                let (r, c) = (k / cols, k % cols);
+                self.vehicles.push(VehicleEntry {
+                    id: g.first_id + k,
+                    vehicle: g.vehicle.clone(),
+                    p: [
+                        g.origin_m[0] + c as f64 * g.spacing_m,
+                        g.origin_m[1] + r as f64 * g.spacing_m,
+                        g.origin_m[2],
+                    ],
+                    yaw: 0.0,
+                    estimator: g.estimator,
+                });
+            }
+        }
+    }
+
+    /// Reduce the scenario to its first `n` vehicles (the launcher's `--agents`).
+    pub fn truncate_vehicles(&mut self, n: usize) {
+        self.vehicles.sort_by_key(|v| v.id);
+        self.vehicles.truncate(n);
+    }
+
+    pub fn vehicle(&self, id: u32) -> Option<&VehicleEntry> {
+        self.vehicles.iter().find(|v| v.id == id)
+    }
+
+    fn validate(&self, origin: &Path) -> Result<(), ScenarioError> {
+        let bad = |message: String| {
+            Err(ScenarioError::Invalid {
+                path: origin.to_path_buf(),
+                message,
+            })
+        };
+        if !(self.duration_s.is_finite() && self.duration_s > 0.0) {
+            return bad(format!("duration_s must be > 0, got {}", self.duration_s));
+        }
+        let sim = &self.sim;
+        if !(sim.physics_hz > 0.0 && sim.control_hz > 0.0 && sim.physics_hz <= 100_000.0) {
+            return bad("sim.physics_hz and sim.control_hz must be positive".into());
+        }
+        let ratio = sim.physics_hz / sim.control_hz;
+        if (ratio - ratio.round()).abs() > 1e-9 || ratio < 1.0 {
+            return bad(format!(
+                "sim.physics_hz ({}) must be an integer multiple of sim.control_hz ({})",
+                sim.physics_hz, sim.control_hz
+            ));
+        }
+        for (name, rate, on) in [
+            ("imu", self.sensors.imu.rate_hz, true),
+            ("mocap", self.sensors.mocap.rate_hz, self.sensors.mocap.enabled),
+            ("gps", self.sensors.gps.rate_hz, self.sensors.gps.enabled),
+            ("baro", self.sensors.baro.rate_hz, self.sensors.baro.enabled),
+        ] {
+            if on && !(rate > 0.0 && rate <= sim.physics_hz) {
+                return bad(format!(
+                    "sensors.{name}.rate_hz must be in (0, physics_hz], got {rate}"
+                ));
+            }
+        }
+        let mut ids: Vec<u32> = self.vehicles.iter().map(|v| v.id).collect();
+        ids.sort_unstable();
+        if let Some(w) = ids.windows(2).find(|w| w[0] == w[1]) {
+            return bad(format!("vehicle id {} appears twice", w[0]));
+        }
+        for v in &self.vehicles {
+            if v.p.iter().any(|x| !x.is_finite()) || v.p[2] < 0.0 {
+                return bad(format!("vehicle {}: p must be finite with z >= 0", v.id));
+            }
+        }
+        for (i, b) in self.world.boxes.iter().enumerate() {
+            if (0..3).any(|k| !(b.min_m[k] < b.max_m[k])) {
+                return bad(format!("world.boxes[{i}]: min_m must be below max_m"));
+            }
+        }
+        for (i, m) in self.mission.iter().enumerate() {
+            if !(m.at_s.is_finite() && m.at_s >= 0.0) {
+                return bad(format!("mission[{i}].at_s must be >= 0"));
+            }
+            if let AgentSelector::Named(s) = &m.agents {
+                if s != "all" {
+                    return bad(format!("mission[{i}].agents must be \"all\" or a list of ids"));
+                }
+            }
+            if let AgentSelector::Ids(list) = &m.agents {
+                if let Some(x) = list.iter().find(|x| !ids.contains(x)) {
+                    return bad(format!("mission[{i}].agents names unknown vehicle {x}"));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+impl AgentSelector {
+    pub fn includes(&self, id: u32) -> bool {
+        match self {
+            AgentSelector::All | AgentSelector::Named(_) => true,
+            AgentSelector::Ids(v) => v.contains(&id),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MIN: &str = r#"
+name = "t"
+duration_s = 5.0
+[[vehicles]]
+id = 0
+vehicle = "crazyflie"
+[[groups]]
+count = 4
+first_id = 10
+vehicle = "crazyflie"
+spacing_m = 0.5
+[[mission]]
+at_s = 1.0
+action = { type = "takeoff", height_m = 1.0, duration_s = 2.0 }
+[[mission]]
+at_s = 3.0
+agents = [10, 11]
+action = { type = "go_to", p = [1.0, 0.0, 0.0], duration_s = 2.0, relative = true }
+"#;
+
+    #[test]
+    fn parses_and_expands_groups() {
+        let s = Scenario::from_toml(MIN, Path::new("t.toml")).unwrap();
+        assert_eq!(s.vehicles.len(), 5);
+        assert_eq!(s.vehicle(13).unwrap().p, [0.5, 0.5, 0.0]);
+        assert_eq!(s.sim.control_hz, 200.0);
+        assert!(s.mission[0].agents.includes(0));
+        assert!(!s.mission[1].agents.includes(0));
+    }
+
+    #[test]
+    fn errors_name_the_problem() {
+        let e = Scenario::from_toml(&MIN.replace("spacing_m", "spacing"), Path::new("t.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("t.toml") && e.contains("line"), "{e}");
+        let e = Scenario::from_toml(&MIN.replace("first_id = 10", "first_id = 0"), Path::new("t.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("appears twice"), "{e}");
+        let e = Scenario::from_toml(
+            &MIN.replace("duration_s = 5.0", "duration_s = 5.0\n[sim]\ncontrol_hz = 300.0"),
+            Path::new("t.toml"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("integer multiple"), "{e}");
+    }
+
+    #[test]
+    fn shipped_scenarios_parse() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/scenarios");
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let p = entry.unwrap().path();
+            if p.extension().is_some_and(|e| e == "toml") {
+                Scenario::load(&p).unwrap_or_else(|e| panic!("{e}"));
+            }
+        }
+    }
+}
