@@ -10,6 +10,7 @@
 
 pub mod scenario;
 pub mod diff_drive;
+pub mod diff_drive;
 pub mod so3;
 pub mod vehicle;
 

@@ -68,12 +68,14 @@ pub struct MultirotorParams {
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum VehicleSpec {
     Multirotor(MultirotorParams),
+    DiffDrive(crate::diff_drive::DiffDriveParams),
 }
 
 impl VehicleSpec {
     pub fn name(&self) -> &str {
         match self {
             VehicleSpec::Multirotor(m) => &m.name,
+            VehicleSpec::DiffDrive(d) => &d.name,
         }
     }
 
@@ -112,6 +114,7 @@ impl VehicleSpec {
     pub fn validate(&self) -> Result<(), VehicleError> {
         match self {
             VehicleSpec::Multirotor(m) => m.validate(),
+            VehicleSpec::DiffDrive(d) => d.validate(),
         }
     }
 }
@@ -222,6 +225,7 @@ mod tests {
     fn shipped(name: &str) -> MultirotorParams {
         match VehicleSpec::resolve(name, &default_vehicle_dir()).unwrap() {
             VehicleSpec::Multirotor(m) => m,
+            VehicleSpec::DiffDrive(d) => panic!("{name} is a diff_drive vehicle: {}", d.name),
         }
     }
 
