@@ -2,3 +2,6 @@
 //!
 //! A library first (pure assignment and trajectory code), with the Zenoh
 //! service in [`service`] behind the `runtime` feature.
+
+pub mod assignment;
+pub mod capt;

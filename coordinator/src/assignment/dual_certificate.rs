@@ -1,0 +1,115 @@
+//! LP-duality optimality certificate of a rectangular assignment over ALL
+//! `N x M` pairs.
+//!
+//! # The rectangular LP and its dual
+//!
+//! With `N <= M`, the assignment LP is
+//!
+//! ```text
+//! min  Σ_ij c_ij x_ij   s.t.  Σ_j x_ij = 1 (each robot i),
+//!                             Σ_i x_ij <= 1 (each goal j),  x >= 0,
+//! ```
+//!
+//! and its dual (one free `u_i` per equality, one `v_j <= 0` per `<=` row)
+//!
+//! ```text
+//! max  Σ_i u_i + Σ_j v_j   s.t.  u_i + v_j <= c_ij,  v_j <= 0.
+//! ```
+//!
+//! An assignment `φ` is optimal iff some dual-feasible `(u, v)` satisfies
+//! complementary slackness: reduced costs `c_ij - u_i - v_j >= 0` on all
+//! pairs, `= 0` on assigned pairs, `v_j <= 0` on all goals, and `v_j = 0`
+//! on every *unassigned* goal (its `<=` constraint is slack). A positive
+//! `v_j` would be wrong in sign; a negative `v_j` on an unassigned goal means
+//! robots "pay" for a goal nobody takes, and the bound is not tight.
+//!
+//! # What is checked
+//!
+//! Writing prices `p_j = max(-v_j, 0) >= 0` (the solver's `v` clamped to the
+//! feasible sign), the best dual-feasible `u` for these prices is
+//! `u_i = min_j (c_ij + p_j)`, computed over **all** goals with a k-d tree
+//! pruned by subtree minimum price. Weak duality then gives the lower bound
+//! `D = Σ_i u_i - Σ_j p_j <= OPT <= P = Σ_i c_iφ(i)`, with `P - D` the
+//! optimality gap. The certificate holds when no goal beats the assigned one
+//! by more than the edge tolerance (pairs that do are *violators*, returned
+//! so that the caller adds them to the candidate set) and `P - D` is within
+//! the gap tolerance ([`gap_tolerance`]).
+
+use super::kd_tree::{squared_distance, KdTree};
+
+/// Outcome of one certification pass.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CertificateRound {
+    /// For each row with violators: the row and its most violating
+    /// candidates `(column, cost)`.
+    pub violators: Vec<(usize, Vec<(u32, f64)>)>,
+    /// Primal cost `P`, m².
+    pub primal: f64,
+    /// Dual lower bound `D`, m².
+    pub lower_bound: f64,
+    /// Largest `(c_iφ + p_φ) - min_j (c_ij + p_j)` over rows, m² (0 when
+    /// every robot's assigned goal is its best priced goal).
+    pub max_violation: f64,
+}
+
+/// Relative tolerance on the optimality gap.
+pub const GAP_RELATIVE_EPS: f64 = 1e-9;
+
+/// Relative tolerance on reduced costs, times the squared diameter of the
+/// instance.
+pub const EDGE_RELATIVE_EPS: f64 = 1e-12;
+
+/// Gap tolerance: `GAP_RELATIVE_EPS · P + N · edge_tol` (the second term
+/// covers rounding in the two sums of `N` terms).
+pub fn gap_tolerance(primal: f64, rows: usize, edge_tol: f64) -> f64 {
+    GAP_RELATIVE_EPS * primal.abs() + rows as f64 * edge_tol
+}
+
+/// Checks assignment `goal_of` (column of each row) with column duals `v`
+/// against all goals of `tree` (built on the goals). Keeps at most
+/// `max_per_row` violators per row, the most violating first.
+pub fn certify(
+    starts: &[[f64; 3]],
+    goals: &[[f64; 3]],
+    tree: &mut KdTree,
+    goal_of: &[usize],
+    v: &[f64],
+    edge_tol: f64,
+    max_per_row: usize,
+) -> CertificateRound {
+    let prices: Vec<f64> = v.iter().map(|&vj| (-vj).max(0.0)).collect();
+    tree.set_weights(&prices);
+    let mut violators = Vec::new();
+    let mut primal = 0.0;
+    let mut sum_u = 0.0;
+    let mut max_violation: f64 = 0.0;
+    let mut found = Vec::new();
+    for (i, s) in starts.iter().enumerate() {
+        let phi = goal_of[i];
+        let c = squared_distance(s, &goals[phi]);
+        primal += c;
+        let t = c + prices[phi];
+        found.clear();
+        tree.weighted_below(s, t, &mut found);
+        let best = found.iter().map(|&(_, val)| val).fold(t, f64::min);
+        sum_u += best;
+        max_violation = max_violation.max(t - best);
+        found.retain(|&(j, val)| j as usize != phi && val < t - edge_tol);
+        if !found.is_empty() {
+            found.sort_by(|a, b| a.1.total_cmp(&b.1));
+            found.truncate(max_per_row);
+            let edges = found
+                .iter()
+                .map(|&(j, _)| (j, squared_distance(s, &goals[j as usize])))
+                .collect();
+            violators.push((i, edges));
+        }
+    }
+    let sum_p: f64 = prices.iter().sum();
+    CertificateRound {
+        violators,
+        primal,
+        lower_bound: sum_u - sum_p,
+        max_violation,
+    }
+}

@@ -1,0 +1,407 @@
+//! A static k-d tree over 3-D points (Bentley 1975, "Multidimensional binary
+//! search trees used for associative searching", CACM 18(9)), with the
+//! queries the assignment needs:
+//!
+//! * k nearest neighbours (candidate goals of a robot);
+//! * nearest neighbour excluding one index (closest-pair checks);
+//! * *weighted* nearest neighbour, `min_j |q - p_j|² + w_j` with per-point
+//!   weights `w_j >= 0` (the prices of the dual certificate), pruned with the
+//!   smallest weight of each subtree;
+//! * all points with `|q - p_j|² + w_j < threshold` (violating pairs).
+//!
+//! Splits are at the median of the widest box side, so 2-D inputs (z = 0)
+//! and collinear inputs are handled without special cases. Leaves hold at
+//! most [`LEAF_SIZE`] points.
+
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
+
+/// Largest number of points in a leaf.
+pub const LEAF_SIZE: usize = 8;
+
+const NO_CHILD: u32 = u32::MAX;
+
+#[derive(Debug, Clone)]
+struct Node {
+    lo: [f64; 3],
+    hi: [f64; 3],
+    /// Range into `KdTree::order`.
+    start: u32,
+    end: u32,
+    left: u32,
+    right: u32,
+}
+
+/// A k-d tree over a fixed set of points (indices refer to the input slice).
+#[derive(Debug, Clone)]
+pub struct KdTree {
+    points: Vec<[f64; 3]>,
+    order: Vec<u32>,
+    nodes: Vec<Node>,
+    /// Smallest weight in each node's subtree (see [`KdTree::set_weights`]).
+    node_min_weight: Vec<f64>,
+    weights: Vec<f64>,
+}
+
+/// Squared Euclidean distance, m² (the cost of centralized CAPT, Turpin et al. 2014).
+#[inline]
+pub fn squared_distance(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    let dx = a[0] - b[0];
+    let dy = a[1] - b[1];
+    let dz = a[2] - b[2];
+    dx * dx + dy * dy + dz * dz
+}
+
+/// Squared distance from `q` to the axis-aligned box `[lo, hi]`.
+#[inline]
+fn box_dist2(q: &[f64; 3], lo: &[f64; 3], hi: &[f64; 3]) -> f64 {
+    let mut d = 0.0;
+    for k in 0..3 {
+        let e = if q[k] < lo[k] {
+            lo[k] - q[k]
+        } else if q[k] > hi[k] {
+            q[k] - hi[k]
+        } else {
+            0.0
+        };
+        d += e * e;
+    }
+    d
+}
+
+/// Max-heap entry of the k-nearest query (largest distance on top).
+#[derive(PartialEq)]
+struct HeapItem(f64, u32);
+
+impl Eq for HeapItem {}
+
+impl PartialOrd for HeapItem {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl Ord for HeapItem {
+    fn cmp(&self, other: &Self) -> Ordering {
+        self.0
+            .total_cmp(&other.0)
+            .then_with(|| self.1.cmp(&other.1))
+    }
+}
+
+impl KdTree {
+    /// Builds the tree. Points must be finite (checked by the callers).
+    pub fn new(points: &[[f64; 3]]) -> Self {
+        let n = points.len();
+        let mut tree = KdTree {
+            points: points.to_vec(),
+            order: (0..n as u32).collect(),
+            nodes: Vec::with_capacity(2 * n / LEAF_SIZE + 2),
+            node_min_weight: Vec::new(),
+            weights: vec![0.0; n],
+        };
+        if n > 0 {
+            tree.build(0, n);
+        }
+        tree.node_min_weight = vec![0.0; tree.nodes.len()];
+        tree
+    }
+
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    /// Whether the tree holds no point.
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+
+    fn build(&mut self, start: usize, end: usize) -> u32 {
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for &i in &self.order[start..end] {
+            let p = &self.points[i as usize];
+            for k in 0..3 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        let id = self.nodes.len() as u32;
+        self.nodes.push(Node {
+            lo,
+            hi,
+            start: start as u32,
+            end: end as u32,
+            left: NO_CHILD,
+            right: NO_CHILD,
+        });
+        if end - start > LEAF_SIZE {
+            let mut axis = 0;
+            for k in 1..3 {
+                if hi[k] - lo[k] > hi[axis] - lo[axis] {
+                    axis = k;
+                }
+            }
+            let mid = start + (end - start) / 2;
+            let points = &self.points;
+            self.order[start..end].select_nth_unstable_by(mid - start, |&a, &b| {
+                points[a as usize][axis].total_cmp(&points[b as usize][axis])
+            });
+            let left = self.build(start, mid);
+            let right = self.build(mid, end);
+            self.nodes[id as usize].left = left;
+            self.nodes[id as usize].right = right;
+        }
+        id
+    }
+
+    /// Sets the per-point weights `w_j >= 0` used by the weighted queries and
+    /// refreshes the subtree minima, O(n).
+    pub fn set_weights(&mut self, weights: &[f64]) {
+        debug_assert_eq!(weights.len(), self.points.len());
+        self.weights.clear();
+        self.weights.extend_from_slice(weights);
+        // Children have larger ids than their parent: sweep backwards.
+        for id in (0..self.nodes.len()).rev() {
+            let node = &self.nodes[id];
+            let m = if node.left == NO_CHILD {
+                self.order[node.start as usize..node.end as usize]
+                    .iter()
+                    .map(|&i| self.weights[i as usize])
+                    .fold(f64::INFINITY, f64::min)
+            } else {
+                self.node_min_weight[node.left as usize]
+                    .min(self.node_min_weight[node.right as usize])
+            };
+            self.node_min_weight[id] = m;
+        }
+    }
+
+    /// The `k` nearest points of `q` (ties broken by index), nearest first,
+    /// appended to `out` as `(index, squared distance)`.
+    pub fn k_nearest(&self, q: &[f64; 3], k: usize, out: &mut Vec<(u32, f64)>) {
+        if k == 0 || self.is_empty() {
+            return;
+        }
+        let mut heap: BinaryHeap<HeapItem> = BinaryHeap::with_capacity(k + 1);
+        self.k_nearest_rec(0, q, k, &mut heap);
+        let mut items = heap.into_vec();
+        items.sort();
+        out.extend(items.into_iter().map(|HeapItem(d, i)| (i, d)));
+    }
+
+    fn k_nearest_rec(&self, id: u32, q: &[f64; 3], k: usize, heap: &mut BinaryHeap<HeapItem>) {
+        let node = &self.nodes[id as usize];
+        if node.left == NO_CHILD {
+            for &i in &self.order[node.start as usize..node.end as usize] {
+                let d = squared_distance(q, &self.points[i as usize]);
+                let item = HeapItem(d, i);
+                if heap.len() < k {
+                    heap.push(item);
+                } else if heap.peek().is_some_and(|top| item < *top) {
+                    heap.pop();
+                    heap.push(item);
+                }
+            }
+            return;
+        }
+        let (l, r) = (node.left, node.right);
+        let dl = box_dist2(q, &self.nodes[l as usize].lo, &self.nodes[l as usize].hi);
+        let dr = box_dist2(q, &self.nodes[r as usize].lo, &self.nodes[r as usize].hi);
+        let (first, df, second, ds) = if dl <= dr {
+            (l, dl, r, dr)
+        } else {
+            (r, dr, l, dl)
+        };
+        for (child, d) in [(first, df), (second, ds)] {
+            if heap.len() < k || heap.peek().is_some_and(|top| d <= top.0) {
+                self.k_nearest_rec(child, q, k, heap);
+            }
+        }
+    }
+
+    /// Nearest point of `q` other than index `exclude`: `(index, squared
+    /// distance)`, or `None` if there is no other point.
+    pub fn nearest_excluding(&self, q: &[f64; 3], exclude: usize) -> Option<(usize, f64)> {
+        if self.is_empty() {
+            return None;
+        }
+        let mut best = (usize::MAX, f64::INFINITY);
+        self.nearest_excluding_rec(0, q, exclude as u32, &mut best);
+        (best.0 != usize::MAX).then_some(best)
+    }
+
+    fn nearest_excluding_rec(&self, id: u32, q: &[f64; 3], exclude: u32, best: &mut (usize, f64)) {
+        let node = &self.nodes[id as usize];
+        if node.left == NO_CHILD {
+            for &i in &self.order[node.start as usize..node.end as usize] {
+                if i == exclude {
+                    continue;
+                }
+                let d = squared_distance(q, &self.points[i as usize]);
+                if d < best.1 || best.0 == usize::MAX {
+                    *best = (i as usize, d);
+                }
+            }
+            return;
+        }
+        let (l, r) = (node.left, node.right);
+        let dl = box_dist2(q, &self.nodes[l as usize].lo, &self.nodes[l as usize].hi);
+        let dr = box_dist2(q, &self.nodes[r as usize].lo, &self.nodes[r as usize].hi);
+        let order = if dl <= dr {
+            [(l, dl), (r, dr)]
+        } else {
+            [(r, dr), (l, dl)]
+        };
+        for (child, d) in order {
+            if best.0 == usize::MAX || d < best.1 {
+                self.nearest_excluding_rec(child, q, exclude, best);
+            }
+        }
+    }
+
+    /// Weighted nearest point: `argmin_j |q - p_j|² + w_j` with the weights of
+    /// [`KdTree::set_weights`]; `(index, value)`.
+    pub fn weighted_nearest(&self, q: &[f64; 3]) -> Option<(usize, f64)> {
+        if self.is_empty() {
+            return None;
+        }
+        let mut best = (usize::MAX, f64::INFINITY);
+        self.weighted_nearest_rec(0, q, &mut best);
+        (best.0 != usize::MAX).then_some(best)
+    }
+
+    fn weighted_nearest_rec(&self, id: u32, q: &[f64; 3], best: &mut (usize, f64)) {
+        let node = &self.nodes[id as usize];
+        if node.left == NO_CHILD {
+            for &i in &self.order[node.start as usize..node.end as usize] {
+                let val = squared_distance(q, &self.points[i as usize]) + self.weights[i as usize];
+                if val < best.1 || best.0 == usize::MAX {
+                    *best = (i as usize, val);
+                }
+            }
+            return;
+        }
+        let (l, r) = (node.left, node.right);
+        let bl = box_dist2(q, &self.nodes[l as usize].lo, &self.nodes[l as usize].hi)
+            + self.node_min_weight[l as usize];
+        let br = box_dist2(q, &self.nodes[r as usize].lo, &self.nodes[r as usize].hi)
+            + self.node_min_weight[r as usize];
+        let order = if bl <= br {
+            [(l, bl), (r, br)]
+        } else {
+            [(r, br), (l, bl)]
+        };
+        for (child, b) in order {
+            if best.0 == usize::MAX || b < best.1 {
+                self.weighted_nearest_rec(child, q, best);
+            }
+        }
+    }
+
+    /// Appends every `(j, |q - p_j|² + w_j)` with value `< threshold` to
+    /// `out` (weights of [`KdTree::set_weights`]).
+    pub fn weighted_below(&self, q: &[f64; 3], threshold: f64, out: &mut Vec<(u32, f64)>) {
+        if self.is_empty() {
+            return;
+        }
+        self.weighted_below_rec(0, q, threshold, out);
+    }
+
+    fn weighted_below_rec(&self, id: u32, q: &[f64; 3], threshold: f64, out: &mut Vec<(u32, f64)>) {
+        let node = &self.nodes[id as usize];
+        let bound = box_dist2(q, &node.lo, &node.hi) + self.node_min_weight[id as usize];
+        if bound >= threshold {
+            return;
+        }
+        if node.left == NO_CHILD {
+            for &i in &self.order[node.start as usize..node.end as usize] {
+                let val = squared_distance(q, &self.points[i as usize]) + self.weights[i as usize];
+                if val < threshold {
+                    out.push((i, val));
+                }
+            }
+            return;
+        }
+        self.weighted_below_rec(node.left, q, threshold, out);
+        self.weighted_below_rec(node.right, q, threshold, out);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn random_points(n: usize, seed: u64) -> Vec<[f64; 3]> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        (0..n)
+            .map(|_| {
+                [
+                    rng.gen(),
+                    rng.gen(),
+                    if n % 2 == 0 { 0.0 } else { rng.gen() },
+                ]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn k_nearest_matches_brute_force() {
+        for (n, seed) in [(1usize, 1u64), (7, 2), (100, 3), (333, 4), (1000, 5)] {
+            let pts = random_points(n, seed);
+            let tree = KdTree::new(&pts);
+            let queries = random_points(50, seed + 100);
+            for q in &queries {
+                let k = 5.min(n);
+                let mut out = Vec::new();
+                tree.k_nearest(q, k, &mut out);
+                let mut brute: Vec<f64> = pts.iter().map(|p| squared_distance(q, p)).collect();
+                brute.sort_by(f64::total_cmp);
+                assert_eq!(out.len(), k);
+                for (a, (_, d)) in brute.iter().zip(&out) {
+                    assert!((a - d).abs() <= 1e-15);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn weighted_queries_match_brute_force() {
+        let pts = random_points(501, 9);
+        let mut tree = KdTree::new(&pts);
+        let mut rng = ChaCha8Rng::seed_from_u64(10);
+        let w: Vec<f64> = (0..pts.len()).map(|_| rng.gen::<f64>() * 0.1).collect();
+        tree.set_weights(&w);
+        for q in random_points(40, 11) {
+            let brute = pts
+                .iter()
+                .zip(&w)
+                .map(|(p, wj)| squared_distance(&q, p) + wj)
+                .fold(f64::INFINITY, f64::min);
+            let (_, got) = tree.weighted_nearest(&q).expect("non-empty");
+            assert!((got - brute).abs() <= 1e-15);
+            let thr = brute + 0.02;
+            let mut out = Vec::new();
+            tree.weighted_below(&q, thr, &mut out);
+            let count = pts
+                .iter()
+                .zip(&w)
+                .filter(|(p, wj)| squared_distance(&q, p) + *wj < thr)
+                .count();
+            assert_eq!(out.len(), count);
+        }
+    }
+
+    #[test]
+    fn nearest_excluding_handles_duplicates() {
+        let pts = vec![[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]];
+        let tree = KdTree::new(&pts);
+        assert_eq!(tree.nearest_excluding(&pts[0], 0), Some((1, 0.0)));
+        assert_eq!(tree.nearest_excluding(&pts[2], 2).map(|x| x.1), Some(1.0));
+        let single = KdTree::new(&pts[..1]);
+        assert_eq!(single.nearest_excluding(&pts[0], 0), None);
+    }
+}

@@ -1,0 +1,275 @@
+//! Exact minimum-cost rectangular assignment on squared Euclidean costs
+//! (the assignment step of centralized CAPT, Turpin, Michael & Kumar 2014,
+//! IJRR 33(1), Sec. 4): `N` robots, `M >= N` goals, points in 3-D (2-D
+//! inputs have z = 0).
+//!
+//! Method ([`solve_assignment`]):
+//!
+//! 1. candidate goals = the `k` nearest goals of each robot ([`kd_tree`]);
+//! 2. solve the sparse problem with a warm-startable shortest augmenting
+//!    path solver ([`sparse_shortest_augmenting_path`]); rows whose search
+//!    finds no free goal get twice as many nearest candidates;
+//! 3. certify optimality over **all** `N x M` pairs with the LP dual
+//!    ([`dual_certificate`]); add violating pairs and re-solve warm-started
+//!    until none remain.
+//!
+//! Small problems (`N·M <= AssignmentConfig::dense_max_pairs`) go to the
+//! dense solver ([`jonker_volgenant`]), which is also the test oracle; its
+//! result is certified the same way.
+//!
+//! Tolerances: costs are compared with an absolute tolerance
+//! `edge_tol = EDGE_RELATIVE_EPS · L²` where `L` is the diagonal of the
+//! bounding box of all points (so the test is scale-invariant), and the gap
+//! with [`dual_certificate::gap_tolerance`].
+
+pub mod dual_certificate;
+pub mod jonker_volgenant;
+pub mod kd_tree;
+pub mod sparse_shortest_augmenting_path;
+
+use dual_certificate::{certify, gap_tolerance, EDGE_RELATIVE_EPS};
+use kd_tree::{squared_distance, KdTree};
+use sparse_shortest_augmenting_path::{SparseSap, NONE};
+
+/// Tuning of [`solve_assignment`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct AssignmentConfig {
+    /// Initial candidate goals per robot.
+    pub k_nearest: usize,
+    /// Problems with at most this many pairs use the dense solver.
+    pub dense_max_pairs: usize,
+    /// Cap on certification rounds (each adds at least one pair).
+    pub max_rounds: usize,
+    /// Violating pairs added per robot and round.
+    pub max_added_per_row: usize,
+}
+
+impl Default for AssignmentConfig {
+    fn default() -> Self {
+        AssignmentConfig {
+            k_nearest: 8,
+            dense_max_pairs: 4096,
+            max_rounds: 200,
+            max_added_per_row: 16,
+        }
+    }
+}
+
+/// Which solver produced the assignment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SolverKind {
+    /// Dense shortest augmenting path over all pairs.
+    Dense,
+    /// Sparse candidates with dual certificate rounds.
+    Sparse,
+}
+
+/// Outcome of the optimality certificate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Certificate {
+    /// Whether the dual certificate proves optimality over all pairs
+    /// (within the documented tolerances).
+    pub certified: bool,
+    /// Certification passes over all pairs.
+    pub rounds: usize,
+    /// Candidate pairs added by the certificate (violators).
+    pub pairs_added: usize,
+    /// Candidate pairs at the end (initial k-nearest, expansions, added).
+    pub candidate_pairs: usize,
+    /// Largest violation `(c_iφ + p_φ) - min_j (c_ij + p_j)` of the last
+    /// pass, m² (≤ edge tolerance when certified).
+    pub max_violation: f64,
+    /// Dual lower bound on the optimum, m².
+    pub lower_bound: f64,
+    /// Primal cost minus lower bound, m².
+    pub gap: f64,
+    /// Solver used.
+    pub solver: SolverKind,
+}
+
+/// An optimal assignment.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Assignment {
+    /// Goal index of each robot, all distinct.
+    pub goal_of: Vec<usize>,
+    /// Sum of squared start-goal distances, m².
+    pub cost: f64,
+    /// Optimality certificate.
+    pub certificate: Certificate,
+}
+
+/// Invalid assignment input.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum AssignmentError {
+    #[error("{goals} goals for {robots} robots: need at least as many goals as robots")]
+    TooFewGoals { robots: usize, goals: usize },
+    #[error("{which}[{index}] is not finite")]
+    NonFinite { which: &'static str, index: usize },
+    #[error("more than {limit} points is not supported")]
+    TooLarge { limit: usize },
+}
+
+fn check_finite(points: &[[f64; 3]], which: &'static str) -> Result<(), AssignmentError> {
+    match points.iter().position(|p| !p.iter().all(|x| x.is_finite())) {
+        Some(index) => Err(AssignmentError::NonFinite { which, index }),
+        None => Ok(()),
+    }
+}
+
+/// Squared diagonal of the bounding box of all points, m².
+fn squared_diameter(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in a.iter().chain(b) {
+        for k in 0..3 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    if lo[0] > hi[0] {
+        return 0.0;
+    }
+    squared_distance(&lo, &hi)
+}
+
+/// Minimum of `Σ_i |starts_i - goals_φ(i)|²` over injective `φ`, with an
+/// optimality certificate over all pairs.
+pub fn solve_assignment(
+    starts: &[[f64; 3]],
+    goals: &[[f64; 3]],
+    config: &AssignmentConfig,
+) -> Result<Assignment, AssignmentError> {
+    let (n, m) = (starts.len(), goals.len());
+    if m < n {
+        return Err(AssignmentError::TooFewGoals {
+            robots: n,
+            goals: m,
+        });
+    }
+    if m >= NONE as usize {
+        return Err(AssignmentError::TooLarge {
+            limit: NONE as usize - 1,
+        });
+    }
+    check_finite(starts, "starts")?;
+    check_finite(goals, "goals")?;
+    let edge_tol = EDGE_RELATIVE_EPS * squared_diameter(starts, goals);
+    let mut tree = KdTree::new(goals);
+    if n == 0 {
+        return Ok(Assignment {
+            goal_of: Vec::new(),
+            cost: 0.0,
+            certificate: Certificate {
+                certified: true,
+                rounds: 0,
+                pairs_added: 0,
+                candidate_pairs: 0,
+                max_violation: 0.0,
+                lower_bound: 0.0,
+                gap: 0.0,
+                solver: SolverKind::Dense,
+            },
+        });
+    }
+    if n.saturating_mul(m) <= config.dense_max_pairs {
+        let cost: Vec<f64> = starts
+            .iter()
+            .flat_map(|s| goals.iter().map(move |g| squared_distance(s, g)))
+            .collect();
+        // Shapes and finiteness were checked above.
+        let dense =
+            jonker_volgenant::solve_dense(n, m, &cost).map_err(|_| AssignmentError::NonFinite {
+                which: "cost",
+                index: 0,
+            })?;
+        let round = certify(
+            starts,
+            goals,
+            &mut tree,
+            &dense.row_to_col,
+            &dense.v,
+            edge_tol,
+            0,
+        );
+        let gap = round.primal - round.lower_bound;
+        return Ok(Assignment {
+            goal_of: dense.row_to_col,
+            cost: round.primal,
+            certificate: Certificate {
+                certified: round.max_violation <= edge_tol
+                    && gap <= gap_tolerance(round.primal, n, edge_tol),
+                rounds: 1,
+                pairs_added: 0,
+                candidate_pairs: n * m,
+                max_violation: round.max_violation,
+                lower_bound: round.lower_bound,
+                gap,
+                solver: SolverKind::Dense,
+            },
+        });
+    }
+
+    let mut sap = SparseSap::new(n, m, edge_tol);
+    let k0 = config.k_nearest.clamp(1, m);
+    let mut k_row = vec![k0; n];
+    let mut buf = Vec::new();
+    for (i, s) in starts.iter().enumerate() {
+        buf.clear();
+        tree.k_nearest(s, k0, &mut buf);
+        sap.add_edges(i, &buf);
+    }
+    sap.init_greedy();
+    let mut rounds = 0;
+    let mut pairs_added = 0;
+    loop {
+        // Augment all free rows, widening the candidates of stuck searches.
+        while let Err(stuck) = sap.augment_all() {
+            for &r in &stuck {
+                k_row[r] = (2 * k_row[r]).min(m);
+                buf.clear();
+                tree.k_nearest(&starts[r], k_row[r], &mut buf);
+                sap.add_edges(r, &buf);
+            }
+            sap.repair(&stuck);
+        }
+        rounds += 1;
+        let goal_of: Vec<usize> = sap.row_to_col.iter().map(|&j| j as usize).collect();
+        let round = certify(
+            starts,
+            goals,
+            &mut tree,
+            &goal_of,
+            &sap.v,
+            edge_tol,
+            config.max_added_per_row.max(1),
+        );
+        let gap = round.primal - round.lower_bound;
+        let done = round.violators.is_empty() || rounds >= config.max_rounds;
+        if done {
+            return Ok(Assignment {
+                goal_of,
+                cost: round.primal,
+                certificate: Certificate {
+                    certified: round.violators.is_empty()
+                        && gap <= gap_tolerance(round.primal, n, edge_tol),
+                    rounds,
+                    pairs_added,
+                    candidate_pairs: sap.edge_count(),
+                    max_violation: round.max_violation,
+                    lower_bound: round.lower_bound,
+                    gap,
+                    solver: SolverKind::Sparse,
+                },
+            });
+        }
+        let mut rows = Vec::with_capacity(round.violators.len());
+        for (r, edges) in &round.violators {
+            pairs_added += sap.add_edges(*r, edges);
+            rows.push(*r);
+        }
+        sap.repair(&rows);
+    }
+}
+
+#[cfg(test)]
+mod tests;
