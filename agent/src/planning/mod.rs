@@ -1,1 +1,31 @@
 //! Trajectory planning in the flat outputs.
+//!
+//! * [`min_snap`] — minimum-snap piecewise polynomials through waypoints
+//!   (Mellinger & Kumar, ICRA 2011) as a QP solved with Clarabel, with the
+//!   equality-only case in closed form (Richter, Bry & Roy, ISRR 2013).
+//! * [`time_allocation`] — initial segment times and their refinement by
+//!   minimising `J(T) + k_T Σ T_i`.
+//! * [`plan`] / [`PlanRequest`] / [`PlanResult`] — the request/response
+//!   API (serde; usable from an agent command or a CLI).
+//! * [`sample_trajectory`] — samples `(t, p, v, a, thrust)` for plotting.
+//!
+//! Everything here is pure: no I/O, no clocks, no Zenoh.
+
+mod basis;
+pub mod error;
+pub mod min_snap;
+pub mod request;
+pub mod sample;
+pub mod time_allocation;
+
+#[cfg(test)]
+mod tests;
+
+pub use error::{ConstraintFamily, PlanError};
+pub use min_snap::{
+    BoundaryConditions, BoxBounds, Cost, EndpointState, LimitNorm, SolveMethod, SolverChoice,
+    SolverStats, ThrustLimit,
+};
+pub use request::{plan, LimitMode, PlanRequest, PlanResult, Waypoint};
+pub use sample::{sample_trajectory, TrajectorySample};
+pub use time_allocation::{RefineOptions, RefineReport};

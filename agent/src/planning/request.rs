@@ -1,0 +1,475 @@
+//! Request/response API of the minimum-snap planner: [`PlanRequest`] (serde,
+//! so a JSON or TOML file can describe it; SI units in field names) and
+//! [`plan`].
+//!
+//! Example (TOML):
+//!
+//! ```toml
+//! v_max_m_s = 2.0
+//! a_max_m_s2 = 3.0
+//! refine_times = true
+//! thrust = { mass_kg = 0.03, max_thrust_n = 0.575 }
+//! [[waypoints]]
+//! p_m = [0.0, 0.0, 1.0]
+//! yaw_rad = 0.0
+//! [[waypoints]]
+//! p_m = [1.0, 1.0, 1.5]
+//! free = true
+//! [[waypoints]]
+//! p_m = [2.0, 0.0, 1.0]
+//! ```
+
+use super::error::{ConstraintFamily, PlanError};
+use super::min_snap::{
+    self, BoundaryConditions, BoxBounds, Constraints, Cost, LimitNorm, MinSnapProblem, SolveMethod,
+    SolverChoice, SolverStats, ThrustLimit,
+};
+use super::time_allocation::{
+    initial_times, refine_times, required_time_scale, within_limits, DynamicLimits, RefineOptions,
+    RefineReport,
+};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::{PI, TAU};
+use swarm_core::G;
+use swarm_proto::trajectory::{Trajectory, MAX_SEGMENTS};
+
+/// One waypoint.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Waypoint {
+    /// Position, m (world frame, z up).
+    #[serde(alias = "p")]
+    pub p_m: [f64; 3],
+    /// Yaw, rad; `None` leaves the yaw free here (continuity only).
+    #[serde(default, alias = "yaw")]
+    pub yaw_rad: Option<f64>,
+    /// `true`: no position constraint here, only continuity (the position
+    /// still seeds the time allocation and is a corridor vertex). The first
+    /// and last waypoints cannot be free.
+    #[serde(default)]
+    pub free: bool,
+}
+
+impl Waypoint {
+    pub fn new(p_m: [f64; 3]) -> Self {
+        Self {
+            p_m,
+            yaw_rad: None,
+            free: false,
+        }
+    }
+}
+
+/// How `v_max_m_s`, `a_max_m_s2` and `thrust` are enforced.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LimitMode {
+    /// As QP constraints at the sample points (Clarabel).
+    #[default]
+    Constraints,
+    /// Only through the segment times (uniform scaling, and refinement
+    /// steps that break a sampled limit are rejected); the QP has no
+    /// dynamic inequalities, so without corridor/box it is solved in closed
+    /// form. The given segment times are scaled too.
+    TimeScaling,
+}
+
+/// A minimum-snap planning request.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlanRequest {
+    /// At least two waypoints.
+    pub waypoints: Vec<Waypoint>,
+    /// Segment durations (one per segment), s. Without them the times come
+    /// from the trapezoidal profile with `v_max_m_s`, `a_max_m_s2`, scaled
+    /// to the limits (see [`super::time_allocation`]).
+    pub segment_times_s: Option<Vec<f64>>,
+    pub v_max_m_s: Option<f64>,
+    pub a_max_m_s2: Option<f64>,
+    /// Euclidean (second-order cone) or per-axis (box) velocity and
+    /// acceleration bounds.
+    pub limit_norm: LimitNorm,
+    pub limit_mode: LimitMode,
+    /// `m ‖a + g e_z‖ ≤ T_max` (see [`ThrustLimit::from_vehicle`]).
+    pub thrust: Option<ThrustLimit>,
+    /// Radius of the corridor around each straight segment, m.
+    pub corridor_half_width_m: Option<f64>,
+    /// Workspace box on the position.
+    pub workspace_box: Option<BoxBounds>,
+    pub boundary: BoundaryConditions,
+    /// Refine the segment times by minimising `J + k_T Σ T`.
+    pub refine_times: bool,
+    pub refine: RefineOptions,
+    /// Sample points per segment for the inequality constraints.
+    pub samples_per_segment: usize,
+    /// `μ_ψ`: weight of `∫ψ''²` in the total cost.
+    pub yaw_weight: f64,
+    pub solver: SolverChoice,
+    /// Start time of the trajectory (simulation time), s.
+    pub t0_s: f64,
+}
+
+impl Default for PlanRequest {
+    fn default() -> Self {
+        Self {
+            waypoints: Vec::new(),
+            segment_times_s: None,
+            v_max_m_s: None,
+            a_max_m_s2: None,
+            limit_norm: LimitNorm::default(),
+            limit_mode: LimitMode::default(),
+            thrust: None,
+            corridor_half_width_m: None,
+            workspace_box: None,
+            boundary: BoundaryConditions::default(),
+            refine_times: false,
+            refine: RefineOptions::default(),
+            samples_per_segment: 12,
+            yaw_weight: 1.0,
+            solver: SolverChoice::default(),
+            t0_s: 0.0,
+        }
+    }
+}
+
+impl PlanRequest {
+    /// Parse a request from JSON text.
+    pub fn from_json_str(text: &str) -> Result<Self, PlanError> {
+        serde_json::from_str(text).map_err(|e| PlanError::InvalidRequest(format!("JSON: {e}")))
+    }
+
+    /// Parse a request from TOML text.
+    pub fn from_toml_str(text: &str) -> Result<Self, PlanError> {
+        toml::from_str(text).map_err(|e| PlanError::InvalidRequest(format!("TOML: {e}")))
+    }
+
+    fn dynamic_limits(&self) -> DynamicLimits {
+        DynamicLimits {
+            v_max_m_s: self.v_max_m_s,
+            a_max_m_s2: self.a_max_m_s2,
+            norm: self.limit_norm,
+            thrust: self.thrust,
+        }
+    }
+}
+
+/// The planner's answer.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlanResult {
+    pub trajectory: Trajectory,
+    /// Cost of the returned trajectory.
+    pub cost: Cost,
+    /// Final segment durations, s.
+    pub segment_times_s: Vec<f64>,
+    /// Present when `refine_times` was requested.
+    pub refinement: Option<RefineReport>,
+    /// Statistics summed over every QP solved for this plan (time scaling
+    /// and refinement included); sizes are those of the final QP.
+    pub stats: SolverStats,
+}
+
+fn invalid(msg: impl Into<String>) -> PlanError {
+    PlanError::InvalidRequest(msg.into())
+}
+
+fn finite3(p: &[f64; 3]) -> bool {
+    p.iter().all(|x| x.is_finite())
+}
+
+fn positive(name: &str, v: Option<f64>) -> Result<(), PlanError> {
+    match v {
+        Some(x) if !(x.is_finite() && x > 0.0) => {
+            Err(invalid(format!("{name} must be > 0, got {x}")))
+        }
+        _ => Ok(()),
+    }
+}
+
+fn norm3(v: [f64; 3], norm: LimitNorm) -> f64 {
+    match norm {
+        LimitNorm::Euclidean => (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt(),
+        LimitNorm::PerAxis => v[0].abs().max(v[1].abs()).max(v[2].abs()),
+    }
+}
+
+/// Unwrap the given yaws so each is within π of the previous given one;
+/// with no yaw at all the first waypoint gets yaw 0.
+fn unwrap_yaws(wps: &[Waypoint]) -> Vec<Option<f64>> {
+    let mut out: Vec<Option<f64>> = wps.iter().map(|w| w.yaw_rad).collect();
+    let mut prev: Option<f64> = None;
+    for y in out.iter_mut().flatten() {
+        if let Some(p) = prev {
+            *y -= TAU * ((*y - p + PI) / TAU).floor();
+        }
+        prev = Some(*y);
+    }
+    if out.iter().all(|y| y.is_none()) {
+        out[0] = Some(0.0);
+    }
+    out
+}
+
+/// Validate `req` and check the infeasibilities visible without solving.
+fn validate(req: &PlanRequest) -> Result<(), PlanError> {
+    let n = req.waypoints.len();
+    if n < 2 {
+        return Err(invalid(format!("need at least 2 waypoints, got {n}")));
+    }
+    if n - 1 > MAX_SEGMENTS {
+        return Err(invalid(format!(
+            "too many segments ({} > {MAX_SEGMENTS})",
+            n - 1
+        )));
+    }
+    for (i, w) in req.waypoints.iter().enumerate() {
+        if !finite3(&w.p_m) {
+            return Err(invalid(format!("waypoints[{i}].p_m must be finite")));
+        }
+        if w.yaw_rad.is_some_and(|y| !y.is_finite()) {
+            return Err(invalid(format!("waypoints[{i}].yaw_rad must be finite")));
+        }
+    }
+    if req.waypoints[0].free || req.waypoints[n - 1].free {
+        return Err(invalid("the first and last waypoints cannot be free"));
+    }
+    if let Some(t) = &req.segment_times_s {
+        if t.len() != n - 1 {
+            return Err(invalid(format!(
+                "segment_times_s needs {} entries (one per segment), got {}",
+                n - 1,
+                t.len()
+            )));
+        }
+        if let Some(i) = t.iter().position(|x| !(x.is_finite() && *x > 0.0)) {
+            return Err(invalid(format!(
+                "segment_times_s[{i}] must be finite and > 0"
+            )));
+        }
+    } else if req.v_max_m_s.is_none() || req.a_max_m_s2.is_none() {
+        return Err(invalid(
+            "without segment_times_s both v_max_m_s and a_max_m_s2 are needed for time allocation",
+        ));
+    }
+    positive("v_max_m_s", req.v_max_m_s)?;
+    positive("a_max_m_s2", req.a_max_m_s2)?;
+    positive("corridor_half_width_m", req.corridor_half_width_m)?;
+    if !(req.t0_s.is_finite()) {
+        return Err(invalid("t0_s must be finite"));
+    }
+    if !(req.yaw_weight.is_finite() && req.yaw_weight >= 0.0) {
+        return Err(invalid("yaw_weight must be finite and >= 0"));
+    }
+    if req.samples_per_segment == 0 || req.samples_per_segment > 1000 {
+        return Err(invalid("samples_per_segment must be in 1..=1000"));
+    }
+    let r = &req.refine;
+    if !(r.k_t.is_finite() && r.k_t > 0.0) {
+        return Err(invalid("refine.k_t must be > 0"));
+    }
+    if !(r.t_min_s.is_finite() && r.t_min_s > 0.0) {
+        return Err(invalid("refine.t_min_s must be > 0"));
+    }
+    if !(r.rel_tol.is_finite() && r.rel_tol >= 0.0) {
+        return Err(invalid("refine.rel_tol must be >= 0"));
+    }
+    for (name, e) in [("start", &req.boundary.start), ("end", &req.boundary.end)] {
+        if !(finite3(&e.velocity_m_s)
+            && finite3(&e.acceleration_m_s2)
+            && finite3(&e.jerk_m_s3)
+            && e.yaw_rate_rad_s.is_finite())
+        {
+            return Err(invalid(format!("boundary.{name} must be finite")));
+        }
+    }
+    if let Some(t) = req.thrust {
+        if !(t.mass_kg.is_finite() && t.mass_kg > 0.0) {
+            return Err(invalid("thrust.mass_kg must be > 0"));
+        }
+        if !(t.max_thrust_n.is_finite() && t.max_thrust_n > 0.0) {
+            return Err(invalid("thrust.max_thrust_n must be > 0"));
+        }
+        let hover = t.mass_kg * G;
+        if t.max_thrust_n < hover {
+            return Err(PlanError::ThrustBelowHover {
+                max_thrust_n: t.max_thrust_n,
+                hover_n: hover,
+            });
+        }
+    }
+    if let Some(b) = req.workspace_box {
+        if !(finite3(&b.min_m) && finite3(&b.max_m)) || (0..3).any(|a| b.min_m[a] >= b.max_m[a]) {
+            return Err(invalid(
+                "workspace_box needs finite min_m < max_m on every axis",
+            ));
+        }
+        for (i, w) in req.waypoints.iter().enumerate() {
+            if !w.free && !b.contains(w.p_m) {
+                return Err(PlanError::WaypointOutsideBox {
+                    index: i,
+                    p_m: w.p_m,
+                });
+            }
+        }
+    }
+    // Boundary states against the bounds (the trajectory's two ends are
+    // fixed by them, so the QP does not sample there).
+    for (end, e) in [("start", &req.boundary.start), ("end", &req.boundary.end)] {
+        let check = |fam, value: f64, bound: f64, what: &str| {
+            if value > bound {
+                Err(PlanError::BoundaryViolatesLimit {
+                    family: fam,
+                    end,
+                    detail: format!("{what} {value} > {bound}"),
+                })
+            } else {
+                Ok(())
+            }
+        };
+        if let Some(v) = req.v_max_m_s {
+            check(
+                ConstraintFamily::Velocity,
+                norm3(e.velocity_m_s, req.limit_norm),
+                v,
+                "speed (m/s)",
+            )?;
+        }
+        if let Some(a) = req.a_max_m_s2 {
+            check(
+                ConstraintFamily::Acceleration,
+                norm3(e.acceleration_m_s2, req.limit_norm),
+                a,
+                "acceleration (m/s²)",
+            )?;
+        }
+        if let Some(t) = req.thrust {
+            let a = e.acceleration_m_s2;
+            let thrust = t.mass_kg * (a[0] * a[0] + a[1] * a[1] + (a[2] + G).powi(2)).sqrt();
+            check(
+                ConstraintFamily::Thrust,
+                thrust,
+                t.max_thrust_n,
+                "thrust (N)",
+            )?;
+        }
+    }
+    Ok(())
+}
+
+fn accumulate(total: &mut SolverStats, s: &SolverStats) {
+    total.qp_solves += s.qp_solves;
+    total.iterations += s.iterations;
+    total.clarabel_solve_time_s += s.clarabel_solve_time_s;
+    if s.method == SolveMethod::Clarabel {
+        total.method = SolveMethod::Clarabel;
+    }
+    total.variables = s.variables;
+    total.equality_rows = s.equality_rows;
+    total.cone_rows = s.cone_rows;
+}
+
+/// Plan a minimum-snap trajectory (see [`super::min_snap`] for the problem
+/// and [`super::time_allocation`] for the segment times).
+pub fn plan(req: &PlanRequest) -> Result<PlanResult, PlanError> {
+    validate(req)?;
+    let limits = req.dynamic_limits();
+    let enforce = req.limit_mode == LimitMode::Constraints;
+    let constraints = Constraints {
+        v_max_m_s: req.v_max_m_s.filter(|_| enforce),
+        a_max_m_s2: req.a_max_m_s2.filter(|_| enforce),
+        norm: req.limit_norm,
+        thrust: req.thrust.filter(|_| enforce),
+        corridor_half_width_m: req.corridor_half_width_m,
+        workspace_box: req.workspace_box,
+    };
+    let problem = MinSnapProblem {
+        points_m: req.waypoints.iter().map(|w| w.p_m).collect(),
+        fixed: req.waypoints.iter().map(|w| !w.free).collect(),
+        yaw_rad: unwrap_yaws(&req.waypoints),
+        boundary: req.boundary,
+        constraints,
+        samples_per_segment: req.samples_per_segment,
+        yaw_weight: req.yaw_weight,
+        solver: req.solver,
+    };
+    let mut stats = SolverStats {
+        method: SolveMethod::ClosedForm,
+        qp_solves: 0,
+        iterations: 0,
+        clarabel_solve_time_s: 0.0,
+        variables: 0,
+        equality_rows: 0,
+        cone_rows: 0,
+    };
+    let t_min = req.refine.t_min_s;
+    let k_samples = req.samples_per_segment;
+
+    // ---- segment times
+    let mut times = match &req.segment_times_s {
+        Some(t) => t.clone(),
+        None => initial_times(
+            &problem.points_m,
+            req.v_max_m_s.unwrap_or(1.0),
+            req.a_max_m_s2.unwrap_or(1.0),
+            t_min,
+        ),
+    };
+    let has_limits =
+        limits.v_max_m_s.is_some() || limits.a_max_m_s2.is_some() || limits.thrust.is_some();
+    if has_limits && (req.segment_times_s.is_none() || !enforce) {
+        // Uniform scaling of the unconstrained solution onto the limits.
+        let free_problem = MinSnapProblem {
+            constraints: Constraints::default(),
+            solver: SolverChoice::Auto,
+            ..problem.clone()
+        };
+        for _ in 0..8 {
+            let sol = min_snap::solve(&free_problem, &times, req.t0_s)?;
+            accumulate(&mut stats, &sol.stats);
+            let alpha = required_time_scale(&sol.trajectory, &limits, k_samples);
+            if (0.999..=1.0).contains(&alpha) {
+                break;
+            }
+            // a tiny margin so the (exactly saturated) samples stay feasible
+            let alpha = alpha * 1.000_001;
+            times.iter_mut().for_each(|t| *t = (*t * alpha).max(t_min));
+        }
+    }
+    let time_scaling_ok =
+        |traj: &Trajectory| enforce || within_limits(traj, &limits, k_samples, 1e-6);
+
+    // ---- refinement
+    let mut refinement = None;
+    if req.refine_times {
+        // solve once at the initial times so an infeasible start is
+        // reported with its constraint named
+        let first = min_snap::solve(&problem, &times, req.t0_s)?;
+        accumulate(&mut stats, &first.stats);
+        let k_t = req.refine.k_t;
+        let mut solves = Vec::new();
+        let (t_new, report) = refine_times(&times, &req.refine, |t| {
+            let sol = min_snap::solve_inner(&problem, t, req.t0_s, false).ok()?;
+            solves.push(sol.stats);
+            time_scaling_ok(&sol.trajectory).then(|| sol.cost.total + k_t * t.iter().sum::<f64>())
+        })?;
+        for s in &solves {
+            accumulate(&mut stats, s);
+        }
+        times = t_new;
+        refinement = Some(report);
+    }
+
+    let sol = min_snap::solve(&problem, &times, req.t0_s)?;
+    accumulate(&mut stats, &sol.stats);
+    if !time_scaling_ok(&sol.trajectory) {
+        return Err(PlanError::Solver(
+            "time scaling could not meet the dynamic limits at the samples".into(),
+        ));
+    }
+    Ok(PlanResult {
+        trajectory: sol.trajectory,
+        cost: sol.cost,
+        segment_times_s: times,
+        refinement,
+        stats,
+    })
+}
