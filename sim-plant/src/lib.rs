@@ -3,3 +3,4 @@
 //! The library is pure (dynamics, contacts, sensor models); the `runtime`
 //! feature adds the lockstep Zenoh node.
 pub mod ground;
+pub mod multirotor;
