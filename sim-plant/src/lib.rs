@@ -4,3 +4,4 @@
 //! feature adds the lockstep Zenoh node.
 pub mod ground;
 pub mod multirotor;
+pub mod open_loop;
