@@ -190,9 +190,7 @@ impl Multirotor {
         let k_z = self.params.k_z_kg_per_rad;
         let mut f = Vector3::zeros();
         let mut m = Vector3::zeros();
-        for i in 0..4 {
-            let om = omega[i];
-            let r = &self.rotor_pos[i];
+        for ((&om, r), &dir) in omega.iter().zip(&self.rotor_pos).zip(&self.rotor_dir) {
             let mut fi = Vector3::new(0.0, 0.0, k_eta * om * om);
             if self.options.aero {
                 // Local airspeed of hub i: v_i = v_body + ω × r_i.
@@ -201,7 +199,7 @@ impl Multirotor {
             }
             f += fi;
             m += r.cross(&fi);
-            m.z += self.rotor_dir[i] * k_m * om * om;
+            m.z += dir * k_m * om * om;
         }
         (f, m)
     }
@@ -288,13 +286,7 @@ impl Multirotor {
         let (om0, om_half, om1) = if self.options.motor_lag && self.params.motor_tau_s > 0.0 {
             let e_half = (-0.5 * dt / self.params.motor_tau_s).exp();
             let e_full = e_half * e_half;
-            let at = |e: f64| {
-                let mut o = [0.0; 4];
-                for i in 0..4 {
-                    o[i] = cmd[i] + (s.rotor_speeds[i] - cmd[i]) * e;
-                }
-                o
-            };
+            let at = |e: f64| std::array::from_fn(|i| cmd[i] + (s.rotor_speeds[i] - cmd[i]) * e);
             (s.rotor_speeds, at(e_half), at(e_full))
         } else {
             (cmd, cmd, cmd)
