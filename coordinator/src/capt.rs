@@ -1,1 +1,431 @@
+//! Concurrent Assignment and Planning of Trajectories (centralized CAPT,
+//! Turpin, Michael & Kumar, "CAPT: Concurrent assignment and planning of
+//! trajectories for multiple robots", IJRR 33(1), 2014).
+//!
+//! `N` interchangeable robots at starts `s_i` and `M >= N` goals `g_j`:
+//!
+//! 1. the assignment `φ` minimises `Σ_i |s_i - g_φ(i)|²` (exact and
+//!    certified, [`crate::assignment`]);
+//! 2. every robot flies the synchronised straight line
+//!    `x_i(t) = (1 - β(t)) s_i + β(t) g_φ(i)`, with the quintic time scaling
+//!    `β(τ) = 10τ³ - 15τ⁴ + 6τ⁵`, `τ = t / T` (zero velocity and acceleration
+//!    at both ends), all arriving at the common time `T`.
+//!
+//! **Separation assumption** (the paper's assumption on the problem, Sec. 3,
+//! under which its Theorem on C-CAPT guarantees a clearance of more than
+//! `2R` between robots of radius `R` at all times): starts are pairwise at
+//! least `2√2·R` apart and goals are pairwise at least `2√2·R` apart. This
+//! is what [`SeparationAssumption`] checks (on all `M` goals, as the paper
+//! states it; the weaker check on the assigned goals only, which the proof
+//! actually uses, is reported beside it). The external contract words it as
+//! "every start-goal distance at least 2·√2·R"; we implement the paper's
+//! start-start / goal-goal condition, with `>=` (the contract's "at least";
+//! the paper writes `>`). Independently of the assumption,
+//! [`min_separation`] computes the exact smallest distance between robot
+//! centres along the trajectories.
+//!
+//! Units: metres, seconds; costs in m².
 
+use crate::assignment::kd_tree::{squared_distance, KdTree};
+use crate::assignment::{solve_assignment, AssignmentConfig, AssignmentError, Certificate};
+
+/// `2√2`: the separation factor of the CAPT assumption.
+pub const SEPARATION_FACTOR: f64 = 2.0 * std::f64::consts::SQRT_2;
+
+/// Peak of `dβ/dτ` for the quintic, at `τ = 1/2`: `30·(1/4)·(1/4) = 15/8`.
+pub const QUINTIC_PEAK_RATE: f64 = 15.0 / 8.0;
+
+/// Speed used for the duration when the request has no `v_max`, m/s.
+pub const DEFAULT_SPEED_M_S: f64 = 1.0;
+
+/// Default limit on the number of robots.
+pub const DEFAULT_MAX_ROBOTS: usize = 20_000;
+
+/// Default limit on the number of goals.
+pub const DEFAULT_MAX_GOALS: usize = 200_000;
+
+/// Limits and tuning of [`solve_with`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct CaptConfig {
+    /// Largest accepted `N`.
+    pub max_robots: usize,
+    /// Largest accepted `M`.
+    pub max_goals: usize,
+    /// Speed for the duration when `v_max` is `None`, m/s.
+    pub default_speed_m_s: f64,
+    /// Tuning of the assignment solver.
+    pub assignment: AssignmentConfig,
+}
+
+impl Default for CaptConfig {
+    fn default() -> Self {
+        CaptConfig {
+            max_robots: DEFAULT_MAX_ROBOTS,
+            max_goals: DEFAULT_MAX_GOALS,
+            default_speed_m_s: DEFAULT_SPEED_M_S,
+            assignment: AssignmentConfig::default(),
+        }
+    }
+}
+
+/// Invalid CAPT request.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CaptError {
+    #[error("{which}[{index}] has {len} coordinates, expected 2 or 3")]
+    Dimension {
+        which: &'static str,
+        index: usize,
+        len: usize,
+    },
+    #[error("{goals} goals for {robots} robots: need at least as many goals as robots")]
+    TooFewGoals { robots: usize, goals: usize },
+    #[error("{which}[{index}] has a non-finite coordinate")]
+    NonFinite { which: &'static str, index: usize },
+    #[error("radius must be a finite number > 0 m, got {0}")]
+    InvalidRadius(f64),
+    #[error("v_max must be a finite number > 0 m/s, got {0}")]
+    InvalidSpeed(f64),
+    #[error("request too large: {robots} robots and {goals} goals (limits {max_robots} and {max_goals})")]
+    TooLarge {
+        robots: usize,
+        goals: usize,
+        max_robots: usize,
+        max_goals: usize,
+    },
+}
+
+impl From<AssignmentError> for CaptError {
+    fn from(e: AssignmentError) -> Self {
+        match e {
+            AssignmentError::TooFewGoals { robots, goals } => {
+                CaptError::TooFewGoals { robots, goals }
+            }
+            AssignmentError::NonFinite { which, index } => CaptError::NonFinite { which, index },
+            AssignmentError::TooLarge { limit } => CaptError::TooLarge {
+                robots: 0,
+                goals: limit + 1,
+                max_robots: limit,
+                max_goals: limit,
+            },
+        }
+    }
+}
+
+/// Result of the separation-assumption check.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SeparationAssumption {
+    /// `2√2·R`, m.
+    pub required_m: f64,
+    /// Smallest distance between two starts (`+∞` for fewer than two), m.
+    pub min_start_gap_m: f64,
+    /// Smallest distance between two goals, all `M` (`+∞` below two), m.
+    pub min_goal_gap_m: f64,
+    /// Smallest distance between two assigned goals (`+∞` below two), m.
+    pub min_assigned_goal_gap_m: f64,
+    /// The paper's assumption: starts and all goals pairwise `>= 2√2·R`.
+    pub holds: bool,
+    /// The same on starts and assigned goals only (sufficient for the
+    /// theorem, whose proof compares assigned pairs only).
+    pub holds_for_assigned: bool,
+}
+
+/// A CAPT plan.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CaptSolution {
+    /// Goal index of each start, all distinct.
+    pub assignment: Vec<usize>,
+    /// `Σ_i |s_i - g_φ(i)|²`, m².
+    pub cost: f64,
+    /// Common arrival time `T`, s.
+    pub duration_s: f64,
+    /// Exact smallest centre-to-centre distance between any two robots at
+    /// any time (`+∞` for fewer than two robots), m.
+    pub min_separation_m: f64,
+    /// Whether the separation assumption of CAPT holds
+    /// (`separation.holds`).
+    pub safe: bool,
+    /// Details of the separation check.
+    pub separation: SeparationAssumption,
+    /// Optimality certificate of the assignment.
+    pub certificate: Certificate,
+}
+
+/// Quintic time scaling `β(τ) = 10τ³ - 15τ⁴ + 6τ⁵`, `τ` clamped to `[0, 1]`.
+pub fn beta(tau: f64) -> f64 {
+    let s = tau.clamp(0.0, 1.0);
+    s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+}
+
+/// `dβ/dτ = 30τ²(1 - τ)²` (0 outside `[0, 1]`).
+pub fn beta_rate(tau: f64) -> f64 {
+    if !(0.0..=1.0).contains(&tau) {
+        return 0.0;
+    }
+    let a = tau * (1.0 - tau);
+    30.0 * a * a
+}
+
+/// `d²β/dτ² = 60τ(1 - τ)(1 - 2τ)` (0 outside `[0, 1]`).
+pub fn beta_accel(tau: f64) -> f64 {
+    if !(0.0..=1.0).contains(&tau) {
+        return 0.0;
+    }
+    60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau)
+}
+
+/// Shortest duration keeping the peak speed `15/8 · d / T` of a robot
+/// travelling `max_distance_m` at or under `speed_m_s`, s.
+pub fn duration_for(max_distance_m: f64, speed_m_s: f64) -> f64 {
+    QUINTIC_PEAK_RATE * max_distance_m / speed_m_s
+}
+
+/// Position at time `t` (s) on the straight line from `start` to `goal`
+/// with duration `duration_s` (before 0: start; after `T`: goal).
+pub fn position(start: &[f64; 3], goal: &[f64; 3], t: f64, duration_s: f64) -> [f64; 3] {
+    let b = if duration_s > 0.0 {
+        beta(t / duration_s)
+    } else if t < 0.0 {
+        0.0
+    } else {
+        1.0
+    };
+    std::array::from_fn(|k| (1.0 - b) * start[k] + b * goal[k])
+}
+
+/// Velocity at time `t` (s), m/s.
+pub fn velocity(start: &[f64; 3], goal: &[f64; 3], t: f64, duration_s: f64) -> [f64; 3] {
+    if duration_s <= 0.0 {
+        return [0.0; 3];
+    }
+    let r = beta_rate(t / duration_s) / duration_s;
+    std::array::from_fn(|k| r * (goal[k] - start[k]))
+}
+
+fn sub(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+fn dot(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// Exact minimum over time of the distance between robots `i` and `j` on
+/// synchronised straight lines: `d(β) = (1-β)(s_i - s_j) + β(g_i - g_j)` is
+/// affine in `β ∈ [0, 1]` (and `β(t)` covers `[0, 1]` monotonically), so the
+/// minimum is the clamped projection `β* = clamp(-a·b / b·b, 0, 1)` with
+/// `a = s_i - s_j`, `b = (g_i - g_j) - a`. Metres.
+pub fn pair_min_distance(si: &[f64; 3], gi: &[f64; 3], sj: &[f64; 3], gj: &[f64; 3]) -> f64 {
+    let a = sub(si, sj);
+    let e = sub(gi, gj);
+    let b = sub(&e, &a);
+    let bb = dot(&b, &b);
+    let beta = if bb > 0.0 {
+        (-dot(&a, &b) / bb).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let d = [a[0] + beta * b[0], a[1] + beta * b[1], a[2] + beta * b[2]];
+    dot(&d, &d).sqrt()
+}
+
+/// Smallest distance between two points of the set (`+∞` below two), m.
+/// O(n log n) with a k-d tree.
+pub fn min_pairwise_gap(points: &[[f64; 3]]) -> f64 {
+    if points.len() < 2 {
+        return f64::INFINITY;
+    }
+    let tree = KdTree::new(points);
+    points
+        .iter()
+        .enumerate()
+        .filter_map(|(i, p)| tree.nearest_excluding(p, i).map(|(_, d)| d))
+        .fold(f64::INFINITY, f64::min)
+        .sqrt()
+}
+
+/// Exact smallest distance between any two robots at any time along the
+/// synchronised straight lines from `starts[i]` to `targets[i]` (`+∞` for
+/// fewer than two robots), m.
+///
+/// Exact per pair ([`pair_min_distance`]); pairs are pruned with a
+/// sweep-and-prune over the bounding boxes of the swept segments (two robots
+/// can only come within `D` if their boxes are within `D`), with `D` the best
+/// distance so far, initialised with the closest pair of starts and of
+/// targets. Cost O(N log N + P) for P box pairs within `D` along the sweep
+/// axis: small for CAPT plans (short, non-crossing segments), O(N²) in the
+/// worst case (all segments overlapping along every axis).
+pub fn min_separation(starts: &[[f64; 3]], targets: &[[f64; 3]]) -> f64 {
+    let n = starts.len().min(targets.len());
+    if n < 2 {
+        return f64::INFINITY;
+    }
+    let mut best = min_pairwise_gap(&starts[..n]).min(min_pairwise_gap(&targets[..n]));
+    let boxes: Vec<([f64; 3], [f64; 3])> = (0..n)
+        .map(|i| {
+            let lo = std::array::from_fn(|k| starts[i][k].min(targets[i][k]));
+            let hi = std::array::from_fn(|k| starts[i][k].max(targets[i][k]));
+            (lo, hi)
+        })
+        .collect();
+    // Sweep along the axis with the largest spread of box centres.
+    let mut axis = 0;
+    let mut spread = f64::NEG_INFINITY;
+    for k in 0..3 {
+        let (lo, hi) = boxes
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |acc, b| {
+                let c = 0.5 * (b.0[k] + b.1[k]);
+                (acc.0.min(c), acc.1.max(c))
+            });
+        if hi - lo > spread {
+            spread = hi - lo;
+            axis = k;
+        }
+    }
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&a, &b| boxes[a].0[axis].total_cmp(&boxes[b].0[axis]));
+    for (pos, &i) in order.iter().enumerate() {
+        let (lo_i, hi_i) = &boxes[i];
+        for &j in &order[pos + 1..] {
+            let (lo_j, hi_j) = &boxes[j];
+            if lo_j[axis] - hi_i[axis] > best {
+                break;
+            }
+            let mut gap2 = 0.0;
+            for k in 0..3 {
+                let g = (lo_j[k] - hi_i[k]).max(lo_i[k] - hi_j[k]).max(0.0);
+                gap2 += g * g;
+            }
+            if gap2 >= best * best {
+                continue;
+            }
+            let d = pair_min_distance(&starts[i], &targets[i], &starts[j], &targets[j]);
+            if d < best {
+                best = d;
+            }
+        }
+    }
+    best
+}
+
+/// The CAPT separation assumption for radius `radius` (m), see the module
+/// documentation. `assigned` is the goal of each start.
+pub fn separation_assumption(
+    starts: &[[f64; 3]],
+    goals: &[[f64; 3]],
+    assigned: &[usize],
+    radius: f64,
+) -> SeparationAssumption {
+    let required_m = SEPARATION_FACTOR * radius;
+    let min_start_gap_m = min_pairwise_gap(starts);
+    let min_goal_gap_m = min_pairwise_gap(goals);
+    let assigned_goals: Vec<[f64; 3]> = assigned
+        .iter()
+        .filter_map(|&j| goals.get(j).copied())
+        .collect();
+    let min_assigned_goal_gap_m = min_pairwise_gap(&assigned_goals);
+    SeparationAssumption {
+        required_m,
+        min_start_gap_m,
+        min_goal_gap_m,
+        min_assigned_goal_gap_m,
+        holds: min_start_gap_m >= required_m && min_goal_gap_m >= required_m,
+        holds_for_assigned: min_start_gap_m >= required_m && min_assigned_goal_gap_m >= required_m,
+    }
+}
+
+/// Converts rows of 2 or 3 coordinates (2-D rows get z = 0) into points.
+pub fn points_from_rows(
+    rows: &[Vec<f64>],
+    which: &'static str,
+) -> Result<Vec<[f64; 3]>, CaptError> {
+    rows.iter()
+        .enumerate()
+        .map(|(index, r)| match r.as_slice() {
+            [x, y] => Ok([*x, *y, 0.0]),
+            [x, y, z] => Ok([*x, *y, *z]),
+            _ => Err(CaptError::Dimension {
+                which,
+                index,
+                len: r.len(),
+            }),
+        })
+        .collect()
+}
+
+fn check_finite(points: &[[f64; 3]], which: &'static str) -> Result<(), CaptError> {
+    match points.iter().position(|p| !p.iter().all(|x| x.is_finite())) {
+        Some(index) => Err(CaptError::NonFinite { which, index }),
+        None => Ok(()),
+    }
+}
+
+/// [`solve_with`] with the default [`CaptConfig`].
+pub fn solve(
+    starts: &[[f64; 3]],
+    goals: &[[f64; 3]],
+    radius: f64,
+    v_max: Option<f64>,
+) -> Result<CaptSolution, CaptError> {
+    solve_with(starts, goals, radius, v_max, &CaptConfig::default())
+}
+
+/// Centralized CAPT: optimal certified assignment, common duration
+/// `T = 15/8 · max_i |g_φ(i) - s_i| / v` (with `v = v_max`, or
+/// `config.default_speed_m_s` without it), exact minimum separation and the
+/// separation-assumption check. Never panics on bad input.
+pub fn solve_with(
+    starts: &[[f64; 3]],
+    goals: &[[f64; 3]],
+    radius: f64,
+    v_max: Option<f64>,
+    config: &CaptConfig,
+) -> Result<CaptSolution, CaptError> {
+    if !(radius.is_finite() && radius > 0.0) {
+        return Err(CaptError::InvalidRadius(radius));
+    }
+    let speed = match v_max {
+        Some(v) if !(v.is_finite() && v > 0.0) => return Err(CaptError::InvalidSpeed(v)),
+        Some(v) => v,
+        None => config.default_speed_m_s,
+    };
+    if !(speed.is_finite() && speed > 0.0) {
+        return Err(CaptError::InvalidSpeed(speed));
+    }
+    let (n, m) = (starts.len(), goals.len());
+    if n > config.max_robots || m > config.max_goals {
+        return Err(CaptError::TooLarge {
+            robots: n,
+            goals: m,
+            max_robots: config.max_robots,
+            max_goals: config.max_goals,
+        });
+    }
+    if m < n {
+        return Err(CaptError::TooFewGoals {
+            robots: n,
+            goals: m,
+        });
+    }
+    check_finite(starts, "starts")?;
+    check_finite(goals, "goals")?;
+    let a = solve_assignment(starts, goals, &config.assignment)?;
+    let targets: Vec<[f64; 3]> = a.goal_of.iter().map(|&j| goals[j]).collect();
+    let max_d2 = starts
+        .iter()
+        .zip(&targets)
+        .map(|(s, g)| squared_distance(s, g))
+        .fold(0.0, f64::max);
+    let duration_s = duration_for(max_d2.sqrt(), speed);
+    let min_separation_m = min_separation(starts, &targets);
+    let separation = separation_assumption(starts, goals, &a.goal_of, radius);
+    Ok(CaptSolution {
+        safe: separation.holds,
+        assignment: a.goal_of,
+        cost: a.cost,
+        duration_s,
+        min_separation_m,
+        separation,
+        certificate: a.certificate,
+    })
+}

@@ -5,3 +5,6 @@
 
 pub mod assignment;
 pub mod capt;
+
+#[cfg(feature = "runtime")]
+pub mod service;

@@ -26,7 +26,9 @@
 //! # What is checked
 //!
 //! Writing prices `p_j = max(-v_j, 0) >= 0` (the solver's `v` clamped to the
-//! feasible sign), the best dual-feasible `u` for these prices is
+//! feasible sign; for square problems, `M = N`, `v` is first shifted by its
+//! maximum, which changes neither reduced costs nor the dual objective
+//! because every goal is then assigned), the best dual-feasible `u` for these prices is
 //! `u_i = min_j (c_ij + p_j)`, computed over **all** goals with a k-d tree
 //! pruned by subtree minimum price. Weak duality then gives the lower bound
 //! `D = Σ_i u_i - Σ_j p_j <= OPT <= P = Σ_i c_iφ(i)`, with `P - D` the
@@ -77,7 +79,16 @@ pub fn certify(
     edge_tol: f64,
     max_per_row: usize,
 ) -> CertificateRound {
-    let prices: Vec<f64> = v.iter().map(|&vj| (-vj).max(0.0)).collect();
+    // Square problems (M = N): every column is full, so the column
+    // constraints may be read as equalities and `v` shifted by a constant;
+    // shift so that max v = 0.
+    let shift = if goals.len() == starts.len() {
+        v.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+    } else {
+        0.0
+    };
+    let shift = if shift.is_finite() { shift } else { 0.0 };
+    let prices: Vec<f64> = v.iter().map(|&vj| (shift - vj).max(0.0)).collect();
     tree.set_weights(&prices);
     let mut violators = Vec::new();
     let mut primal = 0.0;

@@ -41,6 +41,10 @@ pub struct KdTree {
     /// Smallest weight in each node's subtree (see [`KdTree::set_weights`]).
     node_min_weight: Vec<f64>,
     weights: Vec<f64>,
+    /// Parent of each node (root: `NO_CHILD`).
+    parent: Vec<u32>,
+    /// Leaf holding each point.
+    leaf_of: Vec<u32>,
 }
 
 /// Squared Euclidean distance, m² (the cost of centralized CAPT, Turpin et al. 2014).
@@ -99,11 +103,26 @@ impl KdTree {
             nodes: Vec::with_capacity(2 * n / LEAF_SIZE + 2),
             node_min_weight: Vec::new(),
             weights: vec![0.0; n],
+            parent: Vec::new(),
+            leaf_of: vec![0; n],
         };
         if n > 0 {
             tree.build(0, n);
         }
         tree.node_min_weight = vec![0.0; tree.nodes.len()];
+        tree.parent = vec![NO_CHILD; tree.nodes.len()];
+        for id in 0..tree.nodes.len() {
+            let node = &tree.nodes[id];
+            if node.left == NO_CHILD {
+                for &i in &tree.order[node.start as usize..node.end as usize] {
+                    tree.leaf_of[i as usize] = id as u32;
+                }
+            } else {
+                let (l, r) = (node.left as usize, node.right as usize);
+                tree.parent[l] = id as u32;
+                tree.parent[r] = id as u32;
+            }
+        }
         tree
     }
 
@@ -175,6 +194,27 @@ impl KdTree {
                     .min(self.node_min_weight[node.right as usize])
             };
             self.node_min_weight[id] = m;
+        }
+    }
+
+    /// Changes the weight of point `j` (after [`KdTree::set_weights`]),
+    /// O(log n).
+    pub fn set_weight(&mut self, j: usize, w: f64) {
+        self.weights[j] = w;
+        let mut id = self.leaf_of[j];
+        let node = &self.nodes[id as usize];
+        self.node_min_weight[id as usize] = self.order[node.start as usize..node.end as usize]
+            .iter()
+            .map(|&i| self.weights[i as usize])
+            .fold(f64::INFINITY, f64::min);
+        loop {
+            id = self.parent[id as usize];
+            if id == NO_CHILD {
+                break;
+            }
+            let node = &self.nodes[id as usize];
+            self.node_min_weight[id as usize] = self.node_min_weight[node.left as usize]
+                .min(self.node_min_weight[node.right as usize]);
         }
     }
 
@@ -262,7 +302,8 @@ impl KdTree {
     }
 
     /// Weighted nearest point: `argmin_j |q - p_j|² + w_j` with the weights of
-    /// [`KdTree::set_weights`]; `(index, value)`.
+    /// [`KdTree::set_weights`]; `(index, value)`. Points of infinite weight
+    /// are never returned (`None` if all are infinite).
     pub fn weighted_nearest(&self, q: &[f64; 3]) -> Option<(usize, f64)> {
         if self.is_empty() {
             return None;
@@ -277,7 +318,7 @@ impl KdTree {
         if node.left == NO_CHILD {
             for &i in &self.order[node.start as usize..node.end as usize] {
                 let val = squared_distance(q, &self.points[i as usize]) + self.weights[i as usize];
-                if val < best.1 || best.0 == usize::MAX {
+                if val < best.1 {
                     *best = (i as usize, val);
                 }
             }
@@ -294,7 +335,7 @@ impl KdTree {
             [(r, br), (l, bl)]
         };
         for (child, b) in order {
-            if best.0 == usize::MAX || b < best.1 {
+            if b < best.1 {
                 self.weighted_nearest_rec(child, q, best);
             }
         }

@@ -5,13 +5,16 @@
 //!
 //! Method ([`solve_assignment`]):
 //!
-//! 1. candidate goals = the `k` nearest goals of each robot ([`kd_tree`]);
-//! 2. solve the sparse problem with a warm-startable shortest augmenting
-//!    path solver ([`sparse_shortest_augmenting_path`]); rows whose search
-//!    finds no free goal get twice as many nearest candidates;
+//! 1. candidate pairs = the `k` nearest goals of each robot, the nearest
+//!    robots of each goal, and a greedy nearest-free-goal matching (so the
+//!    candidate graph has a perfect matching) ([`kd_tree`]);
+//! 2. solve the sparse problem: greedy start, augmenting row reduction and
+//!    shortest augmenting paths ([`sparse_shortest_augmenting_path`]); as a
+//!    safety net, rows whose search finds no free goal get twice as many
+//!    nearest candidates;
 //! 3. certify optimality over **all** `N x M` pairs with the LP dual
-//!    ([`dual_certificate`]); add violating pairs and re-solve warm-started
-//!    until none remain.
+//!    ([`dual_certificate`]); add violating pairs and re-solve (warm-started
+//!    for `M = N`, from zero duals for `M > N`) until none remain.
 //!
 //! Small problems (`N·M <= AssignmentConfig::dense_max_pairs`) go to the
 //! dense solver ([`jonker_volgenant`]), which is also the test oracle; its
@@ -34,8 +37,13 @@ use sparse_shortest_augmenting_path::{SparseSap, NONE};
 /// Tuning of [`solve_assignment`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct AssignmentConfig {
-    /// Initial candidate goals per robot.
+    /// Initial candidate goals per robot (its nearest goals).
     pub k_nearest: usize,
+    /// Initial candidate robots per goal (its nearest robots; used when
+    /// `M <= 4N`).
+    pub k_reverse: usize,
+    /// Augmenting-row-reduction passes before the shortest paths.
+    pub row_reduction_passes: usize,
     /// Problems with at most this many pairs use the dense solver.
     pub dense_max_pairs: usize,
     /// Cap on certification rounds (each adds at least one pair).
@@ -48,6 +56,8 @@ impl Default for AssignmentConfig {
     fn default() -> Self {
         AssignmentConfig {
             k_nearest: 8,
+            k_reverse: 8,
+            row_reduction_passes: 2,
             dense_max_pairs: 4096,
             max_rounds: 200,
             max_added_per_row: 16,
@@ -218,11 +228,35 @@ pub fn solve_assignment(
         tree.k_nearest(s, k0, &mut buf);
         sap.add_edges(i, &buf);
     }
+    // Reverse candidates: the nearest robots of each goal (when goals are not
+    // much more numerous than robots), so that no goal is left isolated.
+    if config.k_reverse > 0 && m <= 4 * n {
+        let start_tree = KdTree::new(starts);
+        let kr = config.k_reverse.min(n);
+        for (j, g) in goals.iter().enumerate() {
+            buf.clear();
+            start_tree.k_nearest(g, kr, &mut buf);
+            for &(i, c) in &buf {
+                sap.add_edges(i as usize, &[(j as u32, c)]);
+            }
+        }
+    }
+    // Seed edges: a greedy nearest-free-goal matching, so that the candidate
+    // graph always has a perfect matching (no search gets stuck).
+    tree.set_weights(&vec![0.0; m]);
+    for (i, s) in starts.iter().enumerate() {
+        if let Some((j, _)) = tree.weighted_nearest(s) {
+            sap.add_edges(i, &[(j as u32, squared_distance(s, &goals[j]))]);
+            tree.set_weight(j, f64::INFINITY);
+        }
+    }
+    let square = m == n;
     sap.init_greedy();
+    sap.augmenting_row_reduction(config.row_reduction_passes);
     let mut rounds = 0;
     let mut pairs_added = 0;
     loop {
-        // Augment all free rows, widening the candidates of stuck searches.
+        // Safety net: widen the candidates of stuck searches.
         while let Err(stuck) = sap.augment_all() {
             for &r in &stuck {
                 k_row[r] = (2 * k_row[r]).min(m);
@@ -230,7 +264,13 @@ pub fn solve_assignment(
                 tree.k_nearest(&starts[r], k_row[r], &mut buf);
                 sap.add_edges(r, &buf);
             }
-            sap.repair(&stuck);
+            if square {
+                sap.repair(&stuck, false);
+            } else {
+                sap.reset();
+                sap.init_greedy();
+                sap.augmenting_row_reduction(config.row_reduction_passes);
+            }
         }
         rounds += 1;
         let goal_of: Vec<usize> = sap.row_to_col.iter().map(|&j| j as usize).collect();
@@ -267,7 +307,17 @@ pub fn solve_assignment(
             pairs_added += sap.add_edges(*r, edges);
             rows.push(*r);
         }
-        sap.repair(&rows);
+        if square {
+            // Warm start: keep duals and matching, free the violated rows.
+            sap.repair(&rows, false);
+        } else {
+            // M > N: a warm start would have to raise the duals of freed
+            // goals to 0 (cascading); re-solving the enlarged sparse problem
+            // from zero duals is simpler and as fast in practice.
+            sap.reset();
+            sap.init_greedy();
+            sap.augmenting_row_reduction(config.row_reduction_passes);
+        }
     }
 }
 

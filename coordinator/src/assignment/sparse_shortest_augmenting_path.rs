@@ -78,6 +78,8 @@ pub struct SparseSap {
     heap: BinaryHeap<MinItem>,
     /// Number of Dijkstra searches run so far.
     pub searches: usize,
+    /// Number of columns scanned by all searches.
+    pub scans: usize,
 }
 
 impl SparseSap {
@@ -99,6 +101,7 @@ impl SparseSap {
             scanned_rows: Vec::new(),
             heap: BinaryHeap::new(),
             searches: 0,
+            scans: 0,
         }
     }
 
@@ -145,6 +148,91 @@ impl SparseSap {
         }
     }
 
+    /// Augmenting row reduction (Jonker & Volgenant 1987, Sec. 4.2): an
+    /// auction-like pass where each free row takes its cheapest column `j1`
+    /// at price `v_j1 -= (w2 - w1)` (`w1 <= w2` its two smallest `c_ij - v_j`)
+    /// and may displace the column's row. Only decreases `v` of columns that
+    /// end up matched, so all invariants hold; `passes` sweeps over the
+    /// free rows (JV use 2).
+    pub fn augmenting_row_reduction(&mut self, passes: usize) {
+        let mut free = self.free_rows();
+        for _ in 0..passes {
+            let mut next = Vec::new();
+            let mut k = 0;
+            // Bounded work: price wars (long displacement chains with tiny
+            // price steps) are left to the shortest-path phase.
+            let mut budget = 4 * free.len() + 16;
+            while k < free.len() {
+                if budget == 0 {
+                    next.extend_from_slice(&free[k..]);
+                    break;
+                }
+                budget -= 1;
+                let i = free[k];
+                k += 1;
+                let mut w1 = f64::INFINITY;
+                let mut w2 = f64::INFINITY;
+                let mut j1 = NONE;
+                let mut j2 = NONE;
+                for &(j, c) in &self.adj[i] {
+                    let h = c - self.v[j as usize];
+                    if h < w2 {
+                        if h >= w1 {
+                            w2 = h;
+                            j2 = j;
+                        } else {
+                            w2 = w1;
+                            j2 = j1;
+                            w1 = h;
+                            j1 = j;
+                        }
+                    }
+                }
+                if j1 == NONE || j2 == NONE || !w2.is_finite() {
+                    next.push(i);
+                    continue;
+                }
+                let mut jj = j1 as usize;
+                let mut i0 = self.col_to_row[jj];
+                let strict = w1 < w2;
+                if strict {
+                    self.v[jj] -= w2 - w1;
+                } else if i0 != NONE {
+                    jj = j2 as usize;
+                    i0 = self.col_to_row[jj];
+                }
+                if i0 != NONE {
+                    self.row_to_col[i0 as usize] = NONE;
+                }
+                self.row_to_col[i] = jj as u32;
+                self.col_to_row[jj] = i as u32;
+                self.u[i] = self.adj[i]
+                    .iter()
+                    .find(|&&(j, _)| j as usize == jj)
+                    .map_or(0.0, |&(_, c)| c)
+                    - self.v[jj];
+                if i0 != NONE {
+                    if strict {
+                        k -= 1;
+                        free[k] = i0 as usize;
+                    } else {
+                        next.push(i0 as usize);
+                    }
+                }
+            }
+            free = next;
+        }
+        // Free rows: feasible u for the current v.
+        for i in free {
+            if self.row_to_col[i] == NONE {
+                self.u[i] = self.adj[i]
+                    .iter()
+                    .map(|&(j, c)| c - self.v[j as usize])
+                    .fold(f64::INFINITY, f64::min);
+            }
+        }
+    }
+
     fn unmatch_row(&mut self, i: usize, freed: &mut Vec<u32>) {
         let j = self.row_to_col[i];
         if j != NONE {
@@ -154,8 +242,19 @@ impl SparseSap {
         }
     }
 
-    /// Restores the invariants after edges were added to `rows`.
-    pub fn repair(&mut self, rows: &[usize]) {
+    /// Forgets the matching and the duals (keeps the candidate edges).
+    pub fn reset(&mut self) {
+        self.u.fill(0.0);
+        self.v.fill(0.0);
+        self.row_to_col.fill(NONE);
+        self.col_to_row.fill(NONE);
+    }
+
+    /// Restores the invariants after edges were added to `rows`. With
+    /// `raise_free` (needed when `M > N`), freed columns get `v_j = 0`,
+    /// which may cascade; square problems (`M = N`) need no such raise
+    /// because every column ends up matched.
+    pub fn repair(&mut self, rows: &[usize], raise_free: bool) {
         let mut freed: Vec<u32> = Vec::new();
         for &i in rows {
             let mut best = f64::INFINITY;
@@ -168,6 +267,9 @@ impl SparseSap {
                 self.u[i] = best;
                 self.unmatch_row(i, &mut freed);
             }
+        }
+        if !raise_free {
+            return;
         }
         while let Some(j) = freed.pop() {
             let j = j as usize;
@@ -257,6 +359,7 @@ impl SparseSap {
                 return Err(rows);
             };
             self.done[j] = true;
+            self.scans += 1;
             self.scanned_cols.push(j as u32);
             if self.col_to_row[j] == NONE {
                 sink = j;

@@ -1,20 +1,76 @@
-//! Tests of the certified sparse solver against the dense oracle and `lsap`.
+//! Tests of the certified sparse solver against the dense oracle and the
+//! `lsap` crate (scipy's `linear_sum_assignment`).
 
 use super::*;
+use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-
-fn cloud(n: usize, rng: &mut ChaCha8Rng, planar: bool) -> Vec<[f64; 3]> {
-    (0..n)
-        .map(|_| [rng.gen(), rng.gen(), if planar { 0.0 } else { rng.gen() }])
-        .collect()
-}
 
 fn sparse_only() -> AssignmentConfig {
     AssignmentConfig {
         dense_max_pairs: 0,
         ..AssignmentConfig::default()
     }
+}
+
+/// Point clouds of several kinds: 0 uniform, 1 small integer grid (many
+/// duplicates), 2 collinear (with duplicates), 3 two tight clusters.
+fn cloud(n: usize, kind: u8, planar: bool, rng: &mut ChaCha8Rng) -> Vec<[f64; 3]> {
+    let z = |rng: &mut ChaCha8Rng, v: f64| if planar { 0.0 } else { v * rng.gen::<f64>() };
+    (0..n)
+        .map(|_| match kind {
+            0 => [rng.gen(), rng.gen(), z(rng, 1.0)],
+            1 => [
+                rng.gen_range(0..4) as f64,
+                rng.gen_range(0..4) as f64,
+                if planar {
+                    0.0
+                } else {
+                    rng.gen_range(0..3) as f64
+                },
+            ],
+            2 => {
+                let t = rng.gen_range(0..20) as f64 * 0.5;
+                [1.0 + t, -2.0 + 2.0 * t, if planar { 0.0 } else { 0.5 * t }]
+            }
+            _ => {
+                let c = if rng.gen::<bool>() { 0.0 } else { 10.0 };
+                [c + 1e-3 * rng.gen::<f64>(), c, z(rng, 1e-3)]
+            }
+        })
+        .collect()
+}
+
+fn cost_matrix(s: &[[f64; 3]], g: &[[f64; 3]]) -> Vec<f64> {
+    s.iter()
+        .flat_map(|p| g.iter().map(move |q| squared_distance(p, q)))
+        .collect()
+}
+
+fn lsap_cost(n: usize, m: usize, c: &Vec<f64>) -> f64 {
+    let (rows, cols) = lsap::solve(n, m, c, false).expect("lsap accepts finite costs");
+    rows.iter().zip(&cols).map(|(&r, &k)| c[r * m + k]).sum()
+}
+
+fn assert_valid(a: &Assignment, s: &[[f64; 3]], g: &[[f64; 3]]) {
+    assert_eq!(a.goal_of.len(), s.len());
+    let mut seen = vec![false; g.len()];
+    for &j in &a.goal_of {
+        assert!(j < g.len());
+        assert!(!seen[j], "goal {j} assigned twice");
+        seen[j] = true;
+    }
+    let recomputed: f64 = a
+        .goal_of
+        .iter()
+        .enumerate()
+        .map(|(i, &j)| squared_distance(&s[i], &g[j]))
+        .sum();
+    assert!((recomputed - a.cost).abs() <= 1e-12 * recomputed.max(1.0));
+}
+
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1e-12)
 }
 
 #[test]
@@ -25,21 +81,111 @@ fn sparse_matches_dense_on_random_clouds() {
         (200, 200, true),
         (300, 450, false),
         (1, 5, true),
+        (400, 400, false),
     ] {
-        let s = cloud(n, &mut rng, planar);
-        let g = cloud(m, &mut rng, planar);
+        let s = cloud(n, 0, planar, &mut rng);
+        let g = cloud(m, 0, planar, &mut rng);
         let a = solve_assignment(&s, &g, &sparse_only()).expect("valid");
-        let cost: Vec<f64> = s
-            .iter()
-            .flat_map(|p| g.iter().map(move |q| squared_distance(p, q)))
-            .collect();
-        let d = jonker_volgenant::solve_dense(n, m, &cost).expect("valid");
+        let c = cost_matrix(&s, &g);
+        let d = jonker_volgenant::solve_dense(n, m, &c).expect("valid");
+        assert_valid(&a, &s, &g);
         assert!(a.certificate.certified, "{:?}", a.certificate);
-        assert!(
-            (a.cost - d.cost).abs() <= 1e-9 * d.cost.max(1e-300),
-            "{} vs {}",
-            a.cost,
-            d.cost
-        );
+        assert_eq!(a.certificate.solver, SolverKind::Sparse);
+        assert!(close(a.cost, d.cost), "{} vs {}", a.cost, d.cost);
+        assert!(close(a.cost, lsap_cost(n, m, &c)));
+    }
+}
+
+#[test]
+fn trivial_sizes() {
+    let g = [[1.0, 2.0, 3.0], [0.0, 0.0, 0.0]];
+    for config in [AssignmentConfig::default(), sparse_only()] {
+        let a = solve_assignment(&[], &g, &config).expect("N = 0 is valid");
+        assert!(a.goal_of.is_empty() && a.cost == 0.0 && a.certificate.certified);
+        let a = solve_assignment(&[], &[], &config).expect("N = M = 0 is valid");
+        assert!(a.goal_of.is_empty());
+        let a = solve_assignment(&[[0.1, 0.0, 0.0]], &g, &config).expect("N = 1");
+        assert_eq!(a.goal_of, vec![1]);
+        assert!(close(a.cost, 0.01));
+        assert!(a.certificate.certified);
+        // All points identical: any assignment is optimal, cost 0.
+        let same = vec![[5.0, 5.0, 5.0]; 30];
+        let a = solve_assignment(&same, &same, &config).expect("duplicates");
+        assert_valid(&a, &same, &same);
+        assert_eq!(a.cost, 0.0);
+        assert!(a.certificate.certified);
+    }
+}
+
+#[test]
+fn invalid_input_is_an_error() {
+    let p = [[0.0; 3]; 2];
+    assert_eq!(
+        solve_assignment(&p, &p[..1], &AssignmentConfig::default()),
+        Err(AssignmentError::TooFewGoals {
+            robots: 2,
+            goals: 1
+        })
+    );
+    let bad = [[0.0, f64::NAN, 0.0]];
+    assert_eq!(
+        solve_assignment(&bad, &p, &AssignmentConfig::default()),
+        Err(AssignmentError::NonFinite {
+            which: "starts",
+            index: 0
+        })
+    );
+    let inf = [[0.0, 0.0, 0.0], [f64::INFINITY, 0.0, 0.0]];
+    assert_eq!(
+        solve_assignment(&p[..1], &inf, &AssignmentConfig::default()),
+        Err(AssignmentError::NonFinite {
+            which: "goals",
+            index: 1
+        })
+    );
+}
+
+#[test]
+fn certificate_rejects_a_suboptimal_assignment() {
+    // Two robots swapped against the obvious optimum.
+    let s = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]];
+    let g = s;
+    let mut tree = kd_tree::KdTree::new(&g);
+    let round = dual_certificate::certify(&s, &g, &mut tree, &[1, 0], &[0.0, 0.0], 0.0, 4);
+    assert!(!round.violators.is_empty());
+    assert!(round.max_violation > 0.5);
+    assert!(round.primal - round.lower_bound > 1.0);
+    // The optimum with zero duals is certified with zero gap.
+    let round = dual_certificate::certify(&s, &g, &mut tree, &[0, 1], &[0.0, 0.0], 0.0, 4);
+    assert!(round.violators.is_empty());
+    assert_eq!(round.primal - round.lower_bound, 0.0);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+
+    #[test]
+    fn cost_equals_lsap_and_dense_jv(
+        n in 1usize..300,
+        extra in prop_oneof![Just(0usize), 0usize..80],
+        start_kind in 0u8..4,
+        goal_kind in 0u8..4,
+        planar in any::<bool>(),
+        sparse in any::<bool>(),
+        seed in any::<u64>(),
+    ) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let m = n + extra;
+        let s = cloud(n, start_kind, planar, &mut rng);
+        let g = cloud(m, goal_kind, planar, &mut rng);
+        let config = if sparse { sparse_only() } else { AssignmentConfig::default() };
+        let a = solve_assignment(&s, &g, &config).expect("valid input");
+        assert_valid(&a, &s, &g);
+        prop_assert!(a.certificate.certified, "{:?}", a.certificate);
+        let c = cost_matrix(&s, &g);
+        let d = jonker_volgenant::solve_dense(n, m, &c).expect("valid");
+        let l = lsap_cost(n, m, &c);
+        prop_assert!(close(d.cost, l), "dense {} lsap {}", d.cost, l);
+        prop_assert!(close(a.cost, l), "ours {} lsap {} ({:?})", a.cost, l, a.certificate);
     }
 }
