@@ -5,3 +5,4 @@
 pub mod ground;
 pub mod multirotor;
 pub mod open_loop;
+pub mod world;

@@ -266,6 +266,33 @@ impl Multirotor {
         .w
     }
 
+    /// Rotor speeds at the RK4 stage times `(0, dt/2, dt)` from `rs0` under
+    /// the (clipped) command: the exact first-order response
+    /// `Ω(τ) = Ω_cmd + (Ω₀ − Ω_cmd) e^{−τ/τ_m}`, or the command at once with
+    /// the lag off (or `τ_m = 0`).
+    pub fn rotor_speed_profile(
+        &self,
+        rs0: &[f64; 4],
+        cmd: &[f64; 4],
+        dt: f64,
+    ) -> ([f64; 4], [f64; 4], [f64; 4]) {
+        let cmd = self.clip_command(cmd);
+        if self.options.motor_lag && self.params.motor_tau_s > 0.0 {
+            let e_half = (-0.5 * dt / self.params.motor_tau_s).exp();
+            let e_full = e_half * e_half;
+            let at = |e: f64| std::array::from_fn(|i| cmd[i] + (rs0[i] - cmd[i]) * e);
+            (*rs0, at(e_half), at(e_full))
+        } else {
+            (cmd, cmd, cmd)
+        }
+    }
+
+    /// Rotor speeds after `dt` from `rs0` under the command (see
+    /// [`Multirotor::rotor_speed_profile`]); used for a vehicle resting on the ground.
+    pub fn rotor_speeds_after(&self, rs0: &[f64; 4], cmd: &[f64; 4], dt: f64) -> [f64; 4] {
+        self.rotor_speed_profile(rs0, cmd, dt).2
+    }
+
     /// One fixed RK4 step of length `dt` (s) with the commanded rotor speeds
     /// held constant, quaternion renormalised.
     pub fn step(&self, s: &mut MultirotorState, cmd_rotor_speeds: &[f64; 4], dt: f64) {
@@ -281,17 +308,7 @@ impl Multirotor {
         ext: &Disturbance,
         dt: f64,
     ) {
-        let cmd = self.clip_command(cmd_rotor_speeds);
-        // Rotor speeds at the stage times 0, dt/2, dt (exact first-order response).
-        let (om0, om_half, om1) = if self.options.motor_lag && self.params.motor_tau_s > 0.0 {
-            let e_half = (-0.5 * dt / self.params.motor_tau_s).exp();
-            let e_full = e_half * e_half;
-            let at = |e: f64| std::array::from_fn(|i| cmd[i] + (s.rotor_speeds[i] - cmd[i]) * e);
-            (s.rotor_speeds, at(e_half), at(e_full))
-        } else {
-            (cmd, cmd, cmd)
-        };
-
+        let (om0, om_half, om1) = self.rotor_speed_profile(&s.rotor_speeds, cmd_rotor_speeds, dt);
         let (p0, v0, q0, w0) = (s.p, s.v, *s.q.quaternion(), s.w);
         let h = 0.5 * dt;
         let k1 = self.deriv((&p0, &v0), &q0, &w0, &om0, ext);
