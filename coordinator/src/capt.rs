@@ -429,3 +429,326 @@ pub fn solve_with(
         certificate: a.certificate,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn brute_min_separation(s: &[[f64; 3]], g: &[[f64; 3]]) -> f64 {
+        let mut best = f64::INFINITY;
+        for i in 0..s.len() {
+            for j in i + 1..s.len() {
+                best = best.min(pair_min_distance(&s[i], &g[i], &s[j], &g[j]));
+            }
+        }
+        best
+    }
+
+    /// Points on a jittered cubic lattice of spacing `h` with jitter
+    /// `±jitter` per axis (so gaps are at least `h - 2·jitter·√3`... at
+    /// least `h - 2·jitter` along the lattice axis that separates them).
+    fn lattice(n: usize, h: f64, jitter: f64, offset: f64, rng: &mut ChaCha8Rng) -> Vec<[f64; 3]> {
+        let side = (n as f64).cbrt().ceil() as usize + 1;
+        let mut cells: Vec<usize> = (0..side * side * side).collect();
+        for i in (1..cells.len()).rev() {
+            cells.swap(i, rng.gen_range(0..=i));
+        }
+        cells[..n]
+            .iter()
+            .map(|&c| {
+                let idx = [c % side, (c / side) % side, c / (side * side)];
+                std::array::from_fn(|k| {
+                    offset + h * idx[k] as f64 + jitter * (2.0 * rng.gen::<f64>() - 1.0)
+                })
+            })
+            .collect()
+    }
+
+    #[test]
+    fn quintic_time_scaling() {
+        assert_eq!(beta(0.0), 0.0);
+        assert_eq!(beta(1.0), 1.0);
+        assert_eq!(beta(-1.0), 0.0);
+        assert_eq!(beta(2.0), 1.0);
+        assert!((beta(0.5) - 0.5).abs() < 1e-15);
+        assert_eq!(beta_rate(0.0), 0.0);
+        assert_eq!(beta_rate(1.0), 0.0);
+        assert_eq!(beta_accel(0.0), 0.0);
+        assert_eq!(beta_accel(1.0), 0.0);
+        assert!((beta_rate(0.5) - QUINTIC_PEAK_RATE).abs() < 1e-15);
+        let h = 1e-6;
+        for k in 1..100 {
+            let t = k as f64 / 100.0;
+            let fd = (beta(t + h) - beta(t - h)) / (2.0 * h);
+            assert!((fd - beta_rate(t)).abs() < 1e-8, "rate at {t}");
+            let fd2 = (beta_rate(t + h) - beta_rate(t - h)) / (2.0 * h);
+            assert!((fd2 - beta_accel(t)).abs() < 1e-6, "accel at {t}");
+            assert!(beta_rate(t) <= QUINTIC_PEAK_RATE + 1e-15);
+        }
+    }
+
+    #[test]
+    fn duration_keeps_peak_speed_at_v_max() {
+        let starts = [[0.0, 0.0, 0.0], [5.0, 0.0, 0.0]];
+        let goals = [[0.0, 3.0, 0.0], [5.0, 1.0, 0.0]];
+        let sol = solve(&starts, &goals, 0.1, Some(2.0)).expect("valid");
+        assert!((sol.duration_s - 15.0 / 8.0 * 3.0 / 2.0).abs() < 1e-12);
+        let mut peak: f64 = 0.0;
+        for k in 0..=10_000 {
+            let t = sol.duration_s * k as f64 / 10_000.0;
+            for (i, s) in starts.iter().enumerate() {
+                let v = velocity(s, &goals[sol.assignment[i]], t, sol.duration_s);
+                peak = peak.max(dot(&v, &v).sqrt());
+            }
+        }
+        assert!((peak - 2.0).abs() < 1e-6, "peak speed {peak}");
+        let p = position(&starts[0], &goals[0], sol.duration_s, sol.duration_s);
+        assert_eq!(p, goals[0]);
+        // Default speed without v_max.
+        let sol = solve(&starts, &goals, 0.1, None).expect("valid");
+        assert!((sol.duration_s - 15.0 / 8.0 * 3.0 / DEFAULT_SPEED_M_S).abs() < 1e-12);
+        // Nobody moves: zero duration, robots stay put.
+        let sol = solve(&starts, &starts, 0.1, Some(1.0)).expect("valid");
+        assert_eq!(sol.duration_s, 0.0);
+        assert_eq!(position(&starts[1], &starts[1], 0.0, 0.0), starts[1]);
+    }
+
+    #[test]
+    fn closed_form_pair_distance_matches_dense_sampling() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        for case in 0..300 {
+            let mut p = || -> [f64; 3] {
+                std::array::from_fn(|k| {
+                    if case % 3 == 0 && k == 2 {
+                        0.0
+                    } else {
+                        4.0 * rng.gen::<f64>() - 2.0
+                    }
+                })
+            };
+            let (si, gi, sj, gj) = (p(), p(), p(), p());
+            let exact = pair_min_distance(&si, &gi, &sj, &gj);
+            let duration = 3.0;
+            let mut sampled = f64::INFINITY;
+            for k in 0..=20_000 {
+                let t = duration * k as f64 / 20_000.0;
+                let a = position(&si, &gi, t, duration);
+                let b = position(&sj, &gj, t, duration);
+                sampled = sampled.min(squared_distance(&a, &b).sqrt());
+            }
+            assert!(exact <= sampled + 1e-12, "case {case}: {exact} > {sampled}");
+            assert!(sampled - exact < 1e-5, "case {case}: {exact} vs {sampled}");
+        }
+        // Head-on crossing through the same point: separation 0.
+        let d = pair_min_distance(&[0.0; 3], &[2.0, 0.0, 0.0], &[2.0, 0.0, 0.0], &[0.0; 3]);
+        assert!(d.abs() < 1e-15);
+        // Parallel motion (b = 0): constant distance.
+        let d = pair_min_distance(
+            &[0.0; 3],
+            &[1.0, 0.0, 0.0],
+            &[0.0, 1.0, 0.0],
+            &[1.0, 1.0, 0.0],
+        );
+        assert_eq!(d, 1.0);
+    }
+
+    #[test]
+    fn pruned_min_separation_equals_all_pairs() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for &(n, planar) in &[(2usize, false), (50, true), (300, false), (500, true)] {
+            let mut cloud = || -> Vec<[f64; 3]> {
+                (0..n)
+                    .map(|_| [rng.gen(), rng.gen(), if planar { 0.0 } else { rng.gen() }])
+                    .collect()
+            };
+            let s = cloud();
+            let g = cloud();
+            // Random (crossing) pairing and the CAPT pairing.
+            assert!((min_separation(&s, &g) - brute_min_separation(&s, &g)).abs() < 1e-15);
+            let sol = solve(&s, &g, 1e-3, None).expect("valid");
+            let t: Vec<[f64; 3]> = sol.assignment.iter().map(|&j| g[j]).collect();
+            assert!((sol.min_separation_m - brute_min_separation(&s, &t)).abs() < 1e-15);
+        }
+        assert_eq!(min_separation(&[[0.0; 3]], &[[1.0; 3]]), f64::INFINITY);
+    }
+
+    #[test]
+    fn separation_assumption_check() {
+        let r = 0.1;
+        let need = SEPARATION_FACTOR * r;
+        let starts = [[0.0, 0.0, 0.0], [need, 0.0, 0.0]];
+        let goals = [[0.0, 5.0, 0.0], [need * 1.5, 5.0, 0.0], [10.0, 5.0, 0.0]];
+        let sol = solve(&starts, &goals, r, None).expect("valid");
+        assert!(sol.safe && sol.separation.holds && sol.separation.holds_for_assigned);
+        assert!((sol.separation.min_start_gap_m - need).abs() < 1e-15);
+        // Starts too close.
+        let close = [[0.0, 0.0, 0.0], [need * 0.99, 0.0, 0.0]];
+        let sol = solve(&close, &goals, r, None).expect("valid");
+        assert!(!sol.safe);
+        // An unassigned goal too close to another: the paper's assumption
+        // (all goals) fails, the assigned-goal version holds.
+        let goals = [
+            [0.0, 5.0, 0.0],
+            [need * 1.5, 5.0, 0.0],
+            [need * 1.5, 5.0, 0.01],
+        ];
+        let sol = solve(&starts, &goals, r, None).expect("valid");
+        assert!(!sol.safe);
+        assert!(sol.separation.holds_for_assigned);
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(32))]
+
+        /// CAPT theorem (Turpin et al. 2014): under the separation
+        /// assumption, the optimal assignment keeps robots more than 2R
+        /// apart at all times.
+        #[test]
+        fn capt_theorem_min_separation_at_least_2r(
+            n in 2usize..200,
+            extra in 0usize..20,
+            seed in any::<u64>(),
+            planar in any::<bool>(),
+        ) {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let r = 0.05;
+            let h = 1.2 * SEPARATION_FACTOR * r;
+            let jitter = 0.05 * h;
+            let mut s = lattice(n, h, jitter, 0.0, &mut rng);
+            let mut g = lattice(n + extra, h, jitter, 0.37, &mut rng);
+            if planar {
+                for p in s.iter_mut().chain(g.iter_mut()) {
+                    p[2] = 0.0;
+                }
+                // Distinct lattice planes collapse in 2-D: keep one plane.
+                s.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+                g.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+                s.dedup_by(|a, b| squared_distance(a, b) < h * h * 0.25);
+                g.dedup_by(|a, b| squared_distance(a, b) < h * h * 0.25);
+            }
+            let sol = solve(&s, &g, r, Some(1.0));
+            let sol = match sol { Ok(x) => x, Err(CaptError::TooFewGoals { .. }) => return Ok(()), Err(e) => panic!("{e}") };
+            if sol.safe {
+                prop_assert!(sol.min_separation_m >= 2.0 * r, "{} < 2R", sol.min_separation_m);
+            }
+            prop_assert!(sol.certificate.certified);
+        }
+    }
+
+    #[test]
+    fn capt_theorem_on_safe_lattices_is_exercised() {
+        // The property above only bites when the assumption holds; make sure
+        // it does on these lattices (3-D, no collapse).
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let r = 0.05;
+        let h = 1.2 * SEPARATION_FACTOR * r;
+        let s = lattice(150, h, 0.05 * h, 0.0, &mut rng);
+        let g = lattice(160, h, 0.05 * h, 0.37, &mut rng);
+        let sol = solve(&s, &g, r, None).expect("valid");
+        assert!(sol.safe);
+        assert!(sol.min_separation_m >= 2.0 * r);
+        // A crossing (non-optimal) pairing of the same points does collide.
+        let crossing: Vec<[f64; 3]> = (0..s.len()).map(|i| s[s.len() - 1 - i]).collect();
+        assert!(min_separation(&s, &crossing) < 2.0 * r);
+    }
+
+    #[test]
+    fn invalid_requests_are_errors() {
+        let p = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]];
+        assert_eq!(
+            solve(&p, &p[..1], 0.1, None).map(|_| ()),
+            Err(CaptError::TooFewGoals {
+                robots: 2,
+                goals: 1
+            })
+        );
+        for r in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            assert!(matches!(
+                solve(&p, &p, r, None),
+                Err(CaptError::InvalidRadius(_))
+            ));
+        }
+        for v in [0.0, -2.0, f64::NAN, f64::INFINITY] {
+            assert!(matches!(
+                solve(&p, &p, 0.1, Some(v)),
+                Err(CaptError::InvalidSpeed(_))
+            ));
+        }
+        let bad = [[0.0, 0.0, 0.0], [f64::NAN, 0.0, 0.0]];
+        assert_eq!(
+            solve(&bad, &p, 0.1, None).map(|_| ()),
+            Err(CaptError::NonFinite {
+                which: "starts",
+                index: 1
+            })
+        );
+        assert_eq!(
+            solve(&p, &[[0.0; 3], [0.0, f64::NEG_INFINITY, 0.0]], 0.1, None).map(|_| ()),
+            Err(CaptError::NonFinite {
+                which: "goals",
+                index: 1
+            })
+        );
+        let small = CaptConfig {
+            max_robots: 1,
+            ..CaptConfig::default()
+        };
+        assert!(matches!(
+            solve_with(&p, &p, 0.1, None, &small),
+            Err(CaptError::TooLarge {
+                robots: 2,
+                max_robots: 1,
+                ..
+            })
+        ));
+        let small = CaptConfig {
+            max_goals: 1,
+            ..CaptConfig::default()
+        };
+        assert!(matches!(
+            solve_with(&p[..1], &p, 0.1, None, &small),
+            Err(CaptError::TooLarge { .. })
+        ));
+        assert!(CaptConfig::default().max_robots >= 10_000);
+        // Shapes of raw rows.
+        assert_eq!(
+            points_from_rows(&[vec![1.0, 2.0], vec![1.0, 2.0, 3.0]], "starts"),
+            Ok(vec![[1.0, 2.0, 0.0], [1.0, 2.0, 3.0]])
+        );
+        assert_eq!(
+            points_from_rows(&[vec![1.0, 2.0], vec![1.0]], "goals"),
+            Err(CaptError::Dimension {
+                which: "goals",
+                index: 1,
+                len: 1
+            })
+        );
+        assert!(points_from_rows(&[vec![0.0; 4]], "starts").is_err());
+        // Messages are human-readable.
+        let e = solve(&p, &p[..1], 0.1, None).expect_err("too few goals");
+        assert!(e.to_string().contains("at least as many goals"));
+    }
+
+    #[test]
+    fn trivial_requests() {
+        let sol = solve(&[], &[], 0.1, None).expect("empty is valid");
+        assert!(sol.assignment.is_empty());
+        assert_eq!(sol.cost, 0.0);
+        assert_eq!(sol.duration_s, 0.0);
+        assert_eq!(sol.min_separation_m, f64::INFINITY);
+        let sol = solve(
+            &[[1.0, 1.0, 0.0]],
+            &[[0.0; 3], [1.0, 2.0, 0.0]],
+            0.1,
+            Some(0.5),
+        )
+        .expect("one robot");
+        assert_eq!(sol.assignment, vec![1]);
+        assert!((sol.cost - 1.0).abs() < 1e-15);
+        assert!((sol.duration_s - 15.0 / 8.0 / 0.5).abs() < 1e-12);
+        assert!(sol.certificate.certified);
+    }
+}

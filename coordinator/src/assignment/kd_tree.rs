@@ -383,7 +383,7 @@ mod tests {
                 [
                     rng.gen(),
                     rng.gen(),
-                    if n % 2 == 0 { 0.0 } else { rng.gen() },
+                    if n.is_multiple_of(2) { 0.0 } else { rng.gen() },
                 ]
             })
             .collect()
