@@ -5,4 +5,5 @@
 pub mod ground;
 pub mod multirotor;
 pub mod open_loop;
+pub mod sensors;
 pub mod world;
