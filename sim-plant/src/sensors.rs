@@ -824,6 +824,60 @@ mod tests {
     }
 
     #[test]
+    fn imu_on_a_world_body_resting_and_hovering() {
+        use crate::world::{World, WorldOptions};
+        use swarm_core::scenario::WorldConfig;
+        let cf = crate::multirotor::tests::vehicle("crazyflie");
+        let h = cf.hover_rotor_speed();
+        let mut w = World::new(WorldOptions::default(), &WorldConfig::default());
+        w.add(
+            0,
+            cf.clone(),
+            MultirotorState::at_rest(Vector3::zeros(), 1.0),
+        )
+        .unwrap();
+        w.add(
+            1,
+            cf.clone(),
+            MultirotorState::hovering(&cf, Vector3::new(2.0, 0.0, 1.0), 0.0),
+        )
+        .unwrap();
+        w.set_command(1, [h; 4]).unwrap();
+        let mut cfg = all_on();
+        cfg.imu = ImuConfig {
+            accel_noise_density: 0.0,
+            gyro_noise_density: 0.0,
+            accel_bias_random_walk: 0.0,
+            gyro_bias_random_walk: 0.0,
+            accel_bias_init_m_s2: 0.0,
+            gyro_bias_init_rad_s: 0.0,
+            ..Default::default()
+        };
+        let mut suites: Vec<SensorSuite> = (0..2)
+            .map(|id| SensorSuite::new(&cfg, &FaultsConfig::default(), 3, id, DT).unwrap())
+            .collect();
+        let mut frames: Vec<SensorFrame> =
+            (0..2).map(|id| SensorFrame::new(id, 0, 0.0, DT)).collect();
+        for k in 1..=100u64 {
+            w.step(DT);
+            for (id, (suite, frame)) in suites.iter_mut().zip(&mut frames).enumerate() {
+                let body = w.body(id as u32).unwrap();
+                suite.sample_body(k, body, frame);
+            }
+        }
+        // Resting on the ground and hovering (thrust = weight) both read +g.
+        for f in &frames {
+            assert_eq!(f.imu.len(), 20);
+            for x in &f.imu {
+                assert!(
+                    (Vector3::from(x.accel) - Vector3::new(0.0, 0.0, G)).norm() < 1e-9,
+                    "{x:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
     fn determinism_and_independent_streams() {
         let cfg = all_on();
         let none = FaultsConfig::default();
