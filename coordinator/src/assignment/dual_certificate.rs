@@ -69,7 +69,7 @@ pub fn gap_tolerance(primal: f64, rows: usize, edge_tol: f64) -> f64 {
 
 /// Checks assignment `goal_of` (column of each row) with column duals `v`
 /// against all goals of `tree` (built on the goals). Keeps at most
-/// `max_per_row` violators per row, the most violating first.
+/// `max_per_row` (at least 1) violators per row, the most violating first.
 pub fn certify(
     starts: &[[f64; 3]],
     goals: &[[f64; 3]],
@@ -101,14 +101,14 @@ pub fn certify(
         primal += c;
         let t = c + prices[phi];
         found.clear();
-        tree.weighted_below(s, t, &mut found);
-        let best = found.iter().map(|&(_, val)| val).fold(t, f64::min);
+        // The smallest values below t, smallest first (the assigned goal
+        // itself has value t and is never among them).
+        tree.weighted_k_nearest_below(s, max_per_row.max(1), t, &mut found);
+        let best = found.first().map_or(t, |&(_, val)| val.min(t));
         sum_u += best;
         max_violation = max_violation.max(t - best);
         found.retain(|&(j, val)| j as usize != phi && val < t - edge_tol);
         if !found.is_empty() {
-            found.sort_by(|a, b| a.1.total_cmp(&b.1));
-            found.truncate(max_per_row);
             let edges = found
                 .iter()
                 .map(|&(j, _)| (j, squared_distance(s, &goals[j as usize])))

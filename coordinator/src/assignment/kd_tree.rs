@@ -341,6 +341,73 @@ impl KdTree {
         }
     }
 
+    /// The (at most) `k` points with the smallest `|q - p_j|² + w_j` among
+    /// those with value `< threshold` (weights of [`KdTree::set_weights`]),
+    /// smallest first, appended to `out` as `(index, value)`.
+    pub fn weighted_k_nearest_below(
+        &self,
+        q: &[f64; 3],
+        k: usize,
+        threshold: f64,
+        out: &mut Vec<(u32, f64)>,
+    ) {
+        if k == 0 || self.is_empty() {
+            return;
+        }
+        let mut heap: BinaryHeap<HeapItem> = BinaryHeap::with_capacity(k + 1);
+        self.weighted_k_rec(0, q, k, threshold, &mut heap);
+        let mut items = heap.into_vec();
+        items.sort();
+        out.extend(items.into_iter().map(|HeapItem(d, i)| (i, d)));
+    }
+
+    fn weighted_k_rec(
+        &self,
+        id: u32,
+        q: &[f64; 3],
+        k: usize,
+        threshold: f64,
+        heap: &mut BinaryHeap<HeapItem>,
+    ) {
+        let node = &self.nodes[id as usize];
+        if node.left == NO_CHILD {
+            for &i in &self.order[node.start as usize..node.end as usize] {
+                let val = squared_distance(q, &self.points[i as usize]) + self.weights[i as usize];
+                if val >= threshold {
+                    continue;
+                }
+                let item = HeapItem(val, i);
+                if heap.len() < k {
+                    heap.push(item);
+                } else if heap.peek().is_some_and(|top| item < *top) {
+                    heap.pop();
+                    heap.push(item);
+                }
+            }
+            return;
+        }
+        let (l, r) = (node.left, node.right);
+        let bl = box_dist2(q, &self.nodes[l as usize].lo, &self.nodes[l as usize].hi)
+            + self.node_min_weight[l as usize];
+        let br = box_dist2(q, &self.nodes[r as usize].lo, &self.nodes[r as usize].hi)
+            + self.node_min_weight[r as usize];
+        let order = if bl <= br {
+            [(l, bl), (r, br)]
+        } else {
+            [(r, br), (l, bl)]
+        };
+        for (child, b) in order {
+            let bound = if heap.len() < k {
+                threshold
+            } else {
+                heap.peek().map_or(threshold, |top| top.0.min(threshold))
+            };
+            if b < bound {
+                self.weighted_k_rec(child, q, k, threshold, heap);
+            }
+        }
+    }
+
     /// Appends every `(j, |q - p_j|² + w_j)` with value `< threshold` to
     /// `out` (weights of [`KdTree::set_weights`]).
     pub fn weighted_below(&self, q: &[f64; 3], threshold: f64, out: &mut Vec<(u32, f64)>) {
@@ -433,6 +500,14 @@ mod tests {
                 .filter(|(p, wj)| squared_distance(&q, p) + *wj < thr)
                 .count();
             assert_eq!(out.len(), count);
+            let mut best = Vec::new();
+            tree.weighted_k_nearest_below(&q, 3, thr, &mut best);
+            let mut vals: Vec<f64> = out.iter().map(|x| x.1).collect();
+            vals.sort_by(f64::total_cmp);
+            assert_eq!(best.len(), count.min(3));
+            for (a, b) in best.iter().zip(&vals) {
+                assert_eq!(a.1, *b);
+            }
         }
     }
 

@@ -50,6 +50,9 @@ pub struct AssignmentConfig {
     pub max_rounds: usize,
     /// Violating pairs added per robot and round.
     pub max_added_per_row: usize,
+    /// For `M = N`, solve on centred clouds (same optimum, better
+    /// candidates when goals are far from starts).
+    pub center_square: bool,
 }
 
 impl Default for AssignmentConfig {
@@ -61,6 +64,7 @@ impl Default for AssignmentConfig {
             dense_max_pairs: 4096,
             max_rounds: 200,
             max_added_per_row: 16,
+            center_square: true,
         }
     }
 }
@@ -95,6 +99,10 @@ pub struct Certificate {
     pub gap: f64,
     /// Solver used.
     pub solver: SolverKind,
+    /// Dijkstra searches run by the sparse solver.
+    pub searches: usize,
+    /// Columns scanned by those searches.
+    pub scanned_columns: usize,
 }
 
 /// An optimal assignment.
@@ -163,6 +171,45 @@ pub fn solve_assignment(
     }
     check_finite(starts, "starts")?;
     check_finite(goals, "goals")?;
+    if n == m && n > 0 && config.center_square {
+        // M = N: Σ_i |(s_i - a) - (g_φ(i) - b)|² differs from the original
+        // cost by a constant for every φ (the cross terms sum over all rows
+        // and all columns), so centring both clouds (a, b their centroids)
+        // keeps the optimum and makes nearest-goal candidates meaningful
+        // when the goal formation is far from the start formation.
+        let centred = |p: &[[f64; 3]]| -> Vec<[f64; 3]> {
+            let mut c = [0.0; 3];
+            for q in p {
+                for k in 0..3 {
+                    c[k] += q[k] / p.len() as f64;
+                }
+            }
+            p.iter()
+                .map(|q| [q[0] - c[0], q[1] - c[1], q[2] - c[2]])
+                .collect()
+        };
+        let (cs, cg) = (centred(starts), centred(goals));
+        let mut a = solve_checked(&cs, &cg, config)?;
+        let cost: f64 = a
+            .goal_of
+            .iter()
+            .enumerate()
+            .map(|(i, &j)| squared_distance(&starts[i], &goals[j]))
+            .sum();
+        a.certificate.lower_bound += cost - a.cost;
+        a.cost = cost;
+        return Ok(a);
+    }
+    solve_checked(starts, goals, config)
+}
+
+/// [`solve_assignment`] on validated input, without centring.
+fn solve_checked(
+    starts: &[[f64; 3]],
+    goals: &[[f64; 3]],
+    config: &AssignmentConfig,
+) -> Result<Assignment, AssignmentError> {
+    let (n, m) = (starts.len(), goals.len());
     let edge_tol = EDGE_RELATIVE_EPS * squared_diameter(starts, goals);
     let mut tree = KdTree::new(goals);
     if n == 0 {
@@ -178,6 +225,8 @@ pub fn solve_assignment(
                 lower_bound: 0.0,
                 gap: 0.0,
                 solver: SolverKind::Dense,
+                searches: 0,
+                scanned_columns: 0,
             },
         });
     }
@@ -215,6 +264,8 @@ pub fn solve_assignment(
                 lower_bound: round.lower_bound,
                 gap,
                 solver: SolverKind::Dense,
+                searches: 0,
+                scanned_columns: 0,
             },
         });
     }
@@ -299,6 +350,8 @@ pub fn solve_assignment(
                     lower_bound: round.lower_bound,
                     gap,
                     solver: SolverKind::Sparse,
+                    searches: sap.searches,
+                    scanned_columns: sap.scans,
                 },
             });
         }
