@@ -35,7 +35,7 @@
 //! optimality gap. The certificate holds when no goal beats the assigned one
 //! by more than the edge tolerance (pairs that do are *violators*, returned
 //! so that the caller adds them to the candidate set) and `P - D` is within
-//! the gap tolerance ([`gap_tolerance`]).
+//! the gap tolerance ([`CertificateRound::certified`]).
 
 use super::kd_tree::{squared_distance, KdTree};
 
@@ -52,19 +52,33 @@ pub struct CertificateRound {
     /// Largest `(c_iφ + p_φ) - min_j (c_ij + p_j)` over rows, m² (0 when
     /// every robot's assigned goal is its best priced goal).
     pub max_violation: f64,
+    /// `Σ_i t_i`, m² (scale of the sums, for the gap tolerance).
+    pub sum_t: f64,
 }
 
 /// Relative tolerance on the optimality gap.
 pub const GAP_RELATIVE_EPS: f64 = 1e-9;
 
-/// Relative tolerance on reduced costs, times the squared diameter of the
-/// instance.
+/// Relative tolerance of the violation test: goal `j` beats robot `i`'s
+/// assigned goal when `c_ij + p_j < t_i (1 - EDGE_RELATIVE_EPS)`, with
+/// `t_i = c_iφ(i) + p_φ(i) >= 0` (all terms are non-negative, so this is a
+/// relative test on the row's own scale, independent of the instance's
+/// diameter and translation).
 pub const EDGE_RELATIVE_EPS: f64 = 1e-12;
 
-/// Gap tolerance: `GAP_RELATIVE_EPS · P + N · edge_tol` (the second term
-/// covers rounding in the two sums of `N` terms).
-pub fn gap_tolerance(primal: f64, rows: usize, edge_tol: f64) -> f64 {
-    GAP_RELATIVE_EPS * primal.abs() + rows as f64 * edge_tol
+impl CertificateRound {
+    /// Optimality gap `P - D`, m².
+    pub fn gap(&self) -> f64 {
+        self.primal - self.lower_bound
+    }
+
+    /// The certificate holds: no violator, and
+    /// `P - D <= GAP_RELATIVE_EPS · P + EDGE_RELATIVE_EPS · Σ_i t_i` (the
+    /// second term covers rounding in the sums).
+    pub fn certified(&self) -> bool {
+        self.violators.is_empty()
+            && self.gap() <= GAP_RELATIVE_EPS * self.primal + EDGE_RELATIVE_EPS * self.sum_t
+    }
 }
 
 /// Checks assignment `goal_of` (column of each row) with column duals `v`
@@ -76,7 +90,6 @@ pub fn certify(
     tree: &mut KdTree,
     goal_of: &[usize],
     v: &[f64],
-    edge_tol: f64,
     max_per_row: usize,
 ) -> CertificateRound {
     // Square problems (M = N): every column is full, so the column
@@ -94,12 +107,14 @@ pub fn certify(
     let mut primal = 0.0;
     let mut sum_u = 0.0;
     let mut max_violation: f64 = 0.0;
+    let mut sum_t = 0.0;
     let mut found = Vec::new();
     for (i, s) in starts.iter().enumerate() {
         let phi = goal_of[i];
         let c = squared_distance(s, &goals[phi]);
         primal += c;
         let t = c + prices[phi];
+        sum_t += t;
         found.clear();
         // The smallest values below t, smallest first (the assigned goal
         // itself has value t and is never among them).
@@ -107,7 +122,7 @@ pub fn certify(
         let best = found.first().map_or(t, |&(_, val)| val.min(t));
         sum_u += best;
         max_violation = max_violation.max(t - best);
-        found.retain(|&(j, val)| j as usize != phi && val < t - edge_tol);
+        found.retain(|&(j, val)| j as usize != phi && val < t * (1.0 - EDGE_RELATIVE_EPS));
         if !found.is_empty() {
             let edges = found
                 .iter()
@@ -122,5 +137,6 @@ pub fn certify(
         primal,
         lower_bound: sum_u - sum_p,
         max_violation,
+        sum_t,
     }
 }

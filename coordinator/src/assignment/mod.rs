@@ -20,17 +20,18 @@
 //! dense solver ([`jonker_volgenant`]), which is also the test oracle; its
 //! result is certified the same way.
 //!
-//! Tolerances: costs are compared with an absolute tolerance
-//! `edge_tol = EDGE_RELATIVE_EPS · L²` where `L` is the diagonal of the
-//! bounding box of all points (so the test is scale-invariant), and the gap
-//! with [`dual_certificate::gap_tolerance`].
+//! Tolerances are relative (scale- and translation-invariant): reduced
+//! costs are compared relative to the magnitude of the numbers compared
+//! ([`dual_certificate::EDGE_RELATIVE_EPS`] = 1e-12), and the optimality gap
+//! relative to the cost ([`dual_certificate::GAP_RELATIVE_EPS`] = 1e-9), see
+//! [`dual_certificate::CertificateRound::certified`].
 
 pub mod dual_certificate;
 pub mod jonker_volgenant;
 pub mod kd_tree;
 pub mod sparse_shortest_augmenting_path;
 
-use dual_certificate::{certify, gap_tolerance, EDGE_RELATIVE_EPS};
+use dual_certificate::certify;
 use kd_tree::{squared_distance, KdTree};
 use sparse_shortest_augmenting_path::{SparseSap, NONE};
 
@@ -134,22 +135,6 @@ fn check_finite(points: &[[f64; 3]], which: &'static str) -> Result<(), Assignme
     }
 }
 
-/// Squared diagonal of the bounding box of all points, m².
-fn squared_diameter(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
-    let mut lo = [f64::INFINITY; 3];
-    let mut hi = [f64::NEG_INFINITY; 3];
-    for p in a.iter().chain(b) {
-        for k in 0..3 {
-            lo[k] = lo[k].min(p[k]);
-            hi[k] = hi[k].max(p[k]);
-        }
-    }
-    if lo[0] > hi[0] {
-        return 0.0;
-    }
-    squared_distance(&lo, &hi)
-}
-
 /// Minimum of `Σ_i |starts_i - goals_φ(i)|²` over injective `φ`, with an
 /// optimality certificate over all pairs.
 pub fn solve_assignment(
@@ -210,7 +195,6 @@ fn solve_checked(
     config: &AssignmentConfig,
 ) -> Result<Assignment, AssignmentError> {
     let (n, m) = (starts.len(), goals.len());
-    let edge_tol = EDGE_RELATIVE_EPS * squared_diameter(starts, goals);
     let mut tree = KdTree::new(goals);
     if n == 0 {
         return Ok(Assignment {
@@ -241,22 +225,13 @@ fn solve_checked(
                 which: "cost",
                 index: 0,
             })?;
-        let round = certify(
-            starts,
-            goals,
-            &mut tree,
-            &dense.row_to_col,
-            &dense.v,
-            edge_tol,
-            0,
-        );
+        let round = certify(starts, goals, &mut tree, &dense.row_to_col, &dense.v, 1);
         let gap = round.primal - round.lower_bound;
         return Ok(Assignment {
             goal_of: dense.row_to_col,
             cost: round.primal,
             certificate: Certificate {
-                certified: round.max_violation <= edge_tol
-                    && gap <= gap_tolerance(round.primal, n, edge_tol),
+                certified: round.certified(),
                 rounds: 1,
                 pairs_added: 0,
                 candidate_pairs: n * m,
@@ -270,7 +245,7 @@ fn solve_checked(
         });
     }
 
-    let mut sap = SparseSap::new(n, m, edge_tol);
+    let mut sap = SparseSap::new(n, m);
     let k0 = config.k_nearest.clamp(1, m);
     let mut k_row = vec![k0; n];
     let mut buf = Vec::new();
@@ -316,7 +291,7 @@ fn solve_checked(
                 sap.add_edges(r, &buf);
             }
             if square {
-                sap.repair(&stuck, false);
+                sap.repair(&stuck);
             } else {
                 sap.reset();
                 sap.init_greedy();
@@ -331,7 +306,6 @@ fn solve_checked(
             &mut tree,
             &goal_of,
             &sap.v,
-            edge_tol,
             config.max_added_per_row.max(1),
         );
         let gap = round.primal - round.lower_bound;
@@ -341,8 +315,7 @@ fn solve_checked(
                 goal_of,
                 cost: round.primal,
                 certificate: Certificate {
-                    certified: round.violators.is_empty()
-                        && gap <= gap_tolerance(round.primal, n, edge_tol),
+                    certified: round.certified(),
                     rounds,
                     pairs_added,
                     candidate_pairs: sap.edge_count(),
@@ -362,7 +335,7 @@ fn solve_checked(
         }
         if square {
             // Warm start: keep duals and matching, free the violated rows.
-            sap.repair(&rows, false);
+            sap.repair(&rows);
         } else {
             // M > N: a warm start would have to raise the duals of freed
             // goals to 0 (cascading); re-solving the enlarged sparse problem

@@ -15,13 +15,13 @@
 //! the first unmatched column it pops, and unmatched columns are never
 //! scanned before that, so their `v_j` stays 0.
 //!
-//! Warm start ([`SparseSap::add_edges`] + [`SparseSap::repair`]): new edges
-//! with negative reduced cost are made feasible by lowering `u_i`, which
-//! unmatches row `i`; the freed column may have `v_j < 0`, so it is raised to
-//! 0, which lowers the `u` of rows with edges into it (and unmatches them),
-//! and so on. The cascade ends because each step frees a matched row; the
-//! freed rows are then re-augmented.
+//! Warm start ([`SparseSap::add_edges`] + [`SparseSap::repair`], square
+//! problems): new edges with negative reduced cost are made feasible by
+//! lowering `u_i`, which unmatches row `i`; the freed rows are re-augmented.
+//! (For `M > N` the freed column would need `v_j = 0` again, which cascades;
+//! the caller re-solves from zero duals instead.)
 
+use super::dual_certificate::EDGE_RELATIVE_EPS;
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
@@ -56,8 +56,6 @@ impl Ord for MinItem {
 pub struct SparseSap {
     /// Candidate edges of each row: (column, cost).
     pub adj: Vec<Vec<(u32, f64)>>,
-    /// Rows having each column as a candidate: (row, cost).
-    col_adj: Vec<Vec<(u32, f64)>>,
     /// Row duals.
     pub u: Vec<f64>,
     /// Column duals (`<= 0`, 0 on unmatched columns).
@@ -66,8 +64,6 @@ pub struct SparseSap {
     pub row_to_col: Vec<u32>,
     /// Matched row of each column, or [`NONE`].
     pub col_to_row: Vec<u32>,
-    /// Absolute tolerance on reduced costs, m².
-    pub tol: f64,
     // Dijkstra scratch.
     dist: Vec<f64>,
     done: Vec<bool>,
@@ -84,15 +80,13 @@ pub struct SparseSap {
 
 impl SparseSap {
     /// An empty candidate graph with `rows <= cols`, all duals 0.
-    pub fn new(rows: usize, cols: usize, tol: f64) -> Self {
+    pub fn new(rows: usize, cols: usize) -> Self {
         SparseSap {
             adj: vec![Vec::new(); rows],
-            col_adj: vec![Vec::new(); cols],
             u: vec![0.0; rows],
             v: vec![0.0; cols],
             row_to_col: vec![NONE; rows],
             col_to_row: vec![NONE; cols],
-            tol,
             dist: vec![f64::INFINITY; cols],
             done: vec![false; cols],
             pred: vec![NONE; cols],
@@ -119,7 +113,6 @@ impl SparseSap {
                 continue;
             }
             self.adj[row].push((j, c));
-            self.col_adj[j as usize].push((row as u32, c));
             added += 1;
         }
         added
@@ -233,12 +226,11 @@ impl SparseSap {
         }
     }
 
-    fn unmatch_row(&mut self, i: usize, freed: &mut Vec<u32>) {
+    fn unmatch_row(&mut self, i: usize) {
         let j = self.row_to_col[i];
         if j != NONE {
             self.row_to_col[i] = NONE;
             self.col_to_row[j as usize] = NONE;
-            freed.push(j);
         }
     }
 
@@ -250,12 +242,14 @@ impl SparseSap {
         self.col_to_row.fill(NONE);
     }
 
-    /// Restores the invariants after edges were added to `rows`. With
-    /// `raise_free` (needed when `M > N`), freed columns get `v_j = 0`,
-    /// which may cascade; square problems (`M = N`) need no such raise
-    /// because every column ends up matched.
-    pub fn repair(&mut self, rows: &[usize], raise_free: bool) {
-        let mut freed: Vec<u32> = Vec::new();
+    /// Restores the invariants after edges were added to `rows`: a row
+    /// whose new edges beat its matched one (by more than the relative
+    /// tolerance [`super::dual_certificate::EDGE_RELATIVE_EPS`]) gets
+    /// `u_i = min_j (c_ij - v_j)` and is unmatched; free rows get the same
+    /// `u_i`. Column duals are kept: for `M = N` every column ends up
+    /// matched, so freed columns need no `v_j = 0`; `M > N` callers re-solve
+    /// from [`SparseSap::reset`] instead.
+    pub fn repair(&mut self, rows: &[usize]) {
         for &i in rows {
             let mut best = f64::INFINITY;
             for &(j, c) in &self.adj[i] {
@@ -263,27 +257,11 @@ impl SparseSap {
             }
             if self.row_to_col[i] == NONE {
                 self.u[i] = best;
-            } else if best < self.u[i] - self.tol {
-                self.u[i] = best;
-                self.unmatch_row(i, &mut freed);
-            }
-        }
-        if !raise_free {
-            return;
-        }
-        while let Some(j) = freed.pop() {
-            let j = j as usize;
-            if self.col_to_row[j] != NONE || self.v[j] >= 0.0 {
-                self.v[j] = self.v[j].min(0.0);
-                continue;
-            }
-            self.v[j] = 0.0;
-            for k in 0..self.col_adj[j].len() {
-                let (r, c) = self.col_adj[j][k];
-                let r = r as usize;
-                if c - self.u[r] < -self.tol {
-                    self.u[r] = c;
-                    self.unmatch_row(r, &mut freed);
+            } else {
+                let u = self.u[i];
+                if best < u - EDGE_RELATIVE_EPS * u.abs().max(best.abs()) {
+                    self.u[i] = best;
+                    self.unmatch_row(i);
                 }
             }
         }

@@ -151,12 +151,12 @@ fn certificate_rejects_a_suboptimal_assignment() {
     let s = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]];
     let g = s;
     let mut tree = kd_tree::KdTree::new(&g);
-    let round = dual_certificate::certify(&s, &g, &mut tree, &[1, 0], &[0.0, 0.0], 0.0, 4);
+    let round = dual_certificate::certify(&s, &g, &mut tree, &[1, 0], &[0.0, 0.0], 4);
     assert!(!round.violators.is_empty());
     assert!(round.max_violation > 0.5);
     assert!(round.primal - round.lower_bound > 1.0);
     // The optimum with zero duals is certified with zero gap.
-    let round = dual_certificate::certify(&s, &g, &mut tree, &[0, 1], &[0.0, 0.0], 0.0, 4);
+    let round = dual_certificate::certify(&s, &g, &mut tree, &[0, 1], &[0.0, 0.0], 4);
     assert!(round.violators.is_empty());
     assert_eq!(round.primal - round.lower_bound, 0.0);
 }
@@ -187,5 +187,28 @@ proptest! {
         let l = lsap_cost(n, m, &c);
         prop_assert!(close(d.cost, l), "dense {} lsap {}", d.cost, l);
         prop_assert!(close(a.cost, l), "ours {} lsap {} ({:?})", a.cost, l, a.certificate);
+    }
+}
+
+#[test]
+fn tiny_costs_in_a_large_instance_are_resolved() {
+    // Two tight clusters 10 m apart (planar): optimal costs ~1e-7 m² while
+    // the diameter² is ~200 m², so an absolute tolerance tied to the
+    // diameter would certify a suboptimal answer (found by proptest).
+    let mut rng = ChaCha8Rng::seed_from_u64(3347349083746393016);
+    for _ in 0..5 {
+        let s = cloud(218, 3, true, &mut rng);
+        let mut g = cloud(218, 3, true, &mut rng);
+        // Same cluster counts so nobody crosses.
+        let left = s.iter().filter(|p| p[0] < 5.0).count();
+        for (k, p) in g.iter_mut().enumerate() {
+            let c = if k < left { 0.0 } else { 10.0 };
+            p[0] = c + (p[0] - if p[0] < 5.0 { 0.0 } else { 10.0 });
+            p[1] = c;
+        }
+        let a = solve_assignment(&s, &g, &sparse_only()).expect("valid");
+        assert!(a.certificate.certified);
+        let l = lsap_cost(218, 218, &cost_matrix(&s, &g));
+        assert!(close(a.cost, l), "ours {} lsap {}", a.cost, l);
     }
 }
