@@ -358,6 +358,10 @@ mod tests {
                 .1
                 .max(wrap_pi(fix.pose.theta_rad - pose.theta_rad).abs());
         }
+        eprintln!(
+            "ToTal exact: {n_ok}/10000 poses with 1/|D| <= 1e4, worst position error {:.2e} m, heading {:.2e} rad",
+            worst.0, worst.1
+        );
         assert!(n_ok >= 9_990, "only {n_ok} well-conditioned poses");
         assert!(worst.0 < 1e-6, "position error {}", worst.0);
         assert!(worst.1 < 1e-6, "heading error {}", worst.1);
@@ -472,7 +476,5 @@ mod tests {
         let rev = [e(-3.13, false), e(1.0, true), e(1.04, false), e(3.12, true)];
         let s = pair_revolution(&rev, 0.3);
         assert_eq!(s.len(), 2);
-        let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let _ = rng.gen::<u8>();
     }
 }

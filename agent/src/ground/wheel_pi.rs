@@ -43,7 +43,11 @@
 //! # Anti-windup and limiters
 //! Conditional integration (clamping): the integral is frozen whenever the
 //! voltage saturates and the error would drive it further into saturation;
-//! it is also bounded by `±U_max`. The two limiters of the report are the
+//! while saturated it is also bled by back-calculation
+//! (`İ = (u_sat − u_unsat)/T_t`, `T_t = T_i/3`) so that a long saturation
+//! (wheel blocked against a wall) leaves the integral where the limit is,
+//! not where it was. It is bounded by `U_max + K_p (1 − β) ω_max`, the most a
+//! feasible steady state needs. The two limiters of the report are the
 //! reference limiter (`|ω_ref| ≤ ω_max`, and a slew limit on `ω_ref`) and
 //! the voltage limiter (`|u| ≤ U_max`).
 
@@ -65,6 +69,9 @@ pub struct WheelPiGains {
     pub accel_limit_rad_s2: f64,
     /// Anti-windup on/off (off only to demonstrate windup in tests).
     pub anti_windup: bool,
+    /// Back-calculation tracking time constant `T_t`, s (0 = conditional
+    /// integration only).
+    pub tracking_time_s: f64,
 }
 
 impl WheelPiGains {
@@ -94,6 +101,8 @@ impl WheelPiGains {
             speed_limit_rad_s: 0.9 * p.max_wheel_speed_rad_s(),
             accel_limit_rad_s2: f64::INFINITY,
             anti_windup: true,
+            // A third of the integral time K_p/K_i (≈ 33 ms).
+            tracking_time_s: kp / ki / 3.0,
         }
     }
 
@@ -172,13 +181,34 @@ impl WheelPi {
         let u_unsat = u_ff + u_p + candidate_i;
         let u = u_unsat.clamp(-g.voltage_limit_v, g.voltage_limit_v);
         self.saturated = u != u_unsat;
+        if !g.anti_windup {
+            self.integral_v = candidate_i;
+            return u;
+        }
+        // Conditional integration: no integration that pushes further into
+        // saturation...
         let winding_up = self.saturated && (u_unsat - u) * e > 0.0;
-        if !(g.anti_windup && winding_up) {
+        if !winding_up {
             self.integral_v = candidate_i;
         }
-        if g.anti_windup {
-            self.integral_v = self.integral_v.clamp(-g.voltage_limit_v, g.voltage_limit_v);
+        // ... plus back-calculation: while saturated, bleed the integral so
+        // the unsaturated output tracks the limit (time constant T_t).
+        if self.saturated && g.tracking_time_s > 0.0 {
+            let excess = u_ff + u_p + self.integral_v - u;
+            let bled = self.integral_v - excess * (dt / g.tracking_time_s).min(1.0);
+            // Only unwind what was accumulated: never cross zero against the error.
+            self.integral_v = if e > 0.0 {
+                bled.max(self.integral_v.min(0.0))
+            } else {
+                bled.min(self.integral_v.max(0.0))
+            };
         }
+        // Bound: the largest integral a feasible steady state needs (the
+        // setpoint weight makes the P term −K_p(1−β)ω_ref at rest on the
+        // reference, which the integral must cancel).
+        let bound = g.voltage_limit_v
+            + g.kp_v_per_rad_s * (1.0 - g.setpoint_weight).abs() * g.speed_limit_rad_s;
+        self.integral_v = self.integral_v.clamp(-bound, bound);
         u
     }
 }

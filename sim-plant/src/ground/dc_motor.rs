@@ -162,6 +162,9 @@ pub struct LoadedWheel {
     pub angle_rad: f64,
     /// When set, the wheel is blocked (stall), e.g. pushed against a wall.
     pub locked: bool,
+    /// External load torque at the wheel opposing positive rotation, N·m
+    /// (e.g. pushing an object: force × wheel radius).
+    pub load_torque_nm: f64,
     /// Integrator sub-steps per call (semi-implicit Euler).
     pub substeps: u32,
 }
@@ -175,6 +178,7 @@ impl LoadedWheel {
             speed_rad_s: 0.0,
             angle_rad: 0.0,
             locked: false,
+            load_torque_nm: 0.0,
             substeps: 10,
         }
     }
@@ -196,7 +200,7 @@ impl LoadedWheel {
                 self.speed_rad_s = 0.0;
                 continue;
             }
-            let tau = self.motor.wheel_torque_nm(self.speed_rad_s);
+            let tau = self.motor.wheel_torque_nm(self.speed_rad_s) - self.load_torque_nm;
             let w = self.speed_rad_s + h * tau / j;
             self.speed_rad_s = apply_coulomb(w, self.motor.params.wheel_side_coulomb_nm(), j, h);
             self.angle_rad += h * self.speed_rad_s;
