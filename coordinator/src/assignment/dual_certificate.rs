@@ -52,7 +52,7 @@ pub struct CertificateRound {
     /// Largest `(c_iφ + p_φ) - min_j (c_ij + p_j)` over rows, m² (0 when
     /// every robot's assigned goal is its best priced goal).
     pub max_violation: f64,
-    /// `Σ_i t_i`, m² (scale of the sums, for the gap tolerance).
+    /// `Σ_i (t_i + V)`, m² (scale of the sums, for the gap tolerance).
     pub sum_t: f64,
 }
 
@@ -60,10 +60,11 @@ pub struct CertificateRound {
 pub const GAP_RELATIVE_EPS: f64 = 1e-9;
 
 /// Relative tolerance of the violation test: goal `j` beats robot `i`'s
-/// assigned goal when `c_ij + p_j < t_i (1 - EDGE_RELATIVE_EPS)`, with
-/// `t_i = c_iφ(i) + p_φ(i) >= 0` (all terms are non-negative, so this is a
-/// relative test on the row's own scale, independent of the instance's
-/// diameter and translation).
+/// assigned goal when `c_ij + p_j < t_i - EDGE_RELATIVE_EPS · (t_i + V)`,
+/// with `t_i = c_iφ(i) + p_φ(i) >= 0` and `V = max_j |v_j|`. The tolerance
+/// is on the scale of the numbers compared (the row's own value and the
+/// duals, whose rounding it covers), not of the instance's diameter, so
+/// tiny costs in a large instance are still resolved.
 pub const EDGE_RELATIVE_EPS: f64 = 1e-12;
 
 impl CertificateRound {
@@ -73,8 +74,8 @@ impl CertificateRound {
     }
 
     /// The certificate holds: no violator, and
-    /// `P - D <= GAP_RELATIVE_EPS · P + EDGE_RELATIVE_EPS · Σ_i t_i` (the
-    /// second term covers rounding in the sums).
+    /// `P - D <= GAP_RELATIVE_EPS · P + EDGE_RELATIVE_EPS · Σ_i (t_i + V)`
+    /// (the second term covers rounding in the sums).
     pub fn certified(&self) -> bool {
         self.violators.is_empty()
             && self.gap() <= GAP_RELATIVE_EPS * self.primal + EDGE_RELATIVE_EPS * self.sum_t
@@ -102,6 +103,7 @@ pub fn certify(
     };
     let shift = if shift.is_finite() { shift } else { 0.0 };
     let prices: Vec<f64> = v.iter().map(|&vj| (shift - vj).max(0.0)).collect();
+    let v_scale = v.iter().fold(0.0f64, |a, &x| a.max(x.abs()));
     tree.set_weights(&prices);
     let mut violators = Vec::new();
     let mut primal = 0.0;
@@ -114,7 +116,8 @@ pub fn certify(
         let c = squared_distance(s, &goals[phi]);
         primal += c;
         let t = c + prices[phi];
-        sum_t += t;
+        let tol = EDGE_RELATIVE_EPS * (t + v_scale);
+        sum_t += t + v_scale;
         found.clear();
         // The smallest values below t, smallest first (the assigned goal
         // itself has value t and is never among them).
@@ -122,7 +125,7 @@ pub fn certify(
         let best = found.first().map_or(t, |&(_, val)| val.min(t));
         sum_u += best;
         max_violation = max_violation.max(t - best);
-        found.retain(|&(j, val)| j as usize != phi && val < t * (1.0 - EDGE_RELATIVE_EPS));
+        found.retain(|&(j, val)| j as usize != phi && val < t - tol);
         if !found.is_empty() {
             let edges = found
                 .iter()

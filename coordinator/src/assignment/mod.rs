@@ -334,8 +334,9 @@ fn solve_checked(
             rows.push(*r);
         }
         if square {
-            // Warm start: keep duals and matching, free the violated rows.
-            sap.repair(&rows);
+            // Warm start: keep duals and the other rows' matches, release
+            // the violated rows.
+            sap.release(&rows);
         } else {
             // M > N: a warm start would have to raise the duals of freed
             // goals to 0 (cascading); re-solving the enlarged sparse problem

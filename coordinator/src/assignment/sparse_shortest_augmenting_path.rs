@@ -267,6 +267,19 @@ impl SparseSap {
         }
     }
 
+    /// Unmatches `rows` (judged violated by the certificate, which is the
+    /// single judge of tolerance) and gives them `u_i = min_j (c_ij - v_j)`
+    /// over their candidates, the feasible warm start for re-augmenting.
+    pub fn release(&mut self, rows: &[usize]) {
+        for &i in rows {
+            self.u[i] = self.adj[i]
+                .iter()
+                .map(|&(j, c)| c - self.v[j as usize])
+                .fold(f64::INFINITY, f64::min);
+            self.unmatch_row(i);
+        }
+    }
+
     /// Rows without a column.
     pub fn free_rows(&self) -> Vec<usize> {
         (0..self.row_to_col.len())

@@ -212,3 +212,35 @@ fn tiny_costs_in_a_large_instance_are_resolved() {
         assert!(close(a.cost, l), "ours {} lsap {}", a.cost, l);
     }
 }
+
+#[test]
+fn collinear_matches_sorted_order_at_scale() {
+    // On a line, the sorted matching is optimal for squared (convex) costs:
+    // an oracle independent of any LP code, usable at N = 2000.
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    for n in [500usize, 2000] {
+        let line = |rng: &mut ChaCha8Rng| -> Vec<[f64; 3]> {
+            (0..n)
+                .map(|_| {
+                    let t: f64 = rng.gen();
+                    [t, 2.0 * t, 3.0 * t]
+                })
+                .collect()
+        };
+        let s = line(&mut rng);
+        let g = line(&mut rng);
+        let a = solve_assignment(&s, &g, &sparse_only()).expect("valid");
+        assert_valid(&a, &s, &g);
+        assert!(a.certificate.certified, "{:?}", a.certificate);
+        let mut sx: Vec<[f64; 3]> = s.clone();
+        let mut gx: Vec<[f64; 3]> = g.clone();
+        sx.sort_by(|p, q| p[0].total_cmp(&q[0]));
+        gx.sort_by(|p, q| p[0].total_cmp(&q[0]));
+        let sorted: f64 = sx
+            .iter()
+            .zip(&gx)
+            .map(|(p, q)| squared_distance(p, q))
+            .sum();
+        assert!(close(a.cost, sorted), "ours {} sorted {}", a.cost, sorted);
+    }
+}
