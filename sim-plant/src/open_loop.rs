@@ -341,6 +341,76 @@ mod tests {
         assert!(parse_on_off("maybe").is_err());
     }
 
+    /// Against an independent pure-Python transcription of RotorPy's
+    /// `Multirotor._s_dot_fn` / `compute_body_wrench` (scipy `from_quat`
+    /// matrix, Graf's `quat_dot`, rotor speeds as ODE states; no parasitic
+    /// drag, k_h = k_flap = 0), integrated with RK4 at 50 µs (converged to
+    /// ~1e-13), for a tumbling crazyflie: the CONTRACT check's tolerance is
+    /// 1e-6 m and 1e-6 rad/s after 1 s.
+    #[test]
+    fn matches_an_independent_rotorpy_transcription() {
+        let cf = vehicle("crazyflie");
+        let initial = OpenLoopInitial::from_json(
+            r#"{"x": [0, 0, 1], "v": [1.0, -0.5, 0.2],
+                "q_wxyz": [0.9785820832247722, 0.09985531461477269, -0.09985531461477269, 0.149782971922159],
+                "w": [1.0, -2.0, 0.5], "rotor_speeds": [1788.53, 1788.53, 1788.53, 1788.53]}"#,
+        )
+        .unwrap();
+        let cmd = [1818.53, 1768.53, 1813.53, 1748.53];
+        let cases = [
+            (
+                true,
+                true,
+                [-0.3745232144894522, -3.410215999322739, -0.6585724288732653],
+                [
+                    -0.7705370492059136,
+                    -0.4678571883482545,
+                    -0.19569258950053794,
+                    0.3861174918680626,
+                ],
+                [-0.9393136526278651, 0.43516986867422147, 8.612342133218634],
+            ),
+            (
+                false,
+                false,
+                [
+                    -0.13027782493578222,
+                    -3.653530940066374,
+                    -0.6187589387066457,
+                ],
+                [
+                    -0.8828911694492168,
+                    -0.3779132521900311,
+                    0.15248510209948887,
+                    -0.2333089161722217,
+                ],
+                [-0.5679829278065894, -2.3859525549760896, 11.589681038060279],
+            ),
+        ];
+        for (aero, motor_lag, x, q, w) in cases {
+            let r = run_open_loop(
+                &cf,
+                &OpenLoopOptions {
+                    aero,
+                    motor_lag,
+                    duration_s: 1.0,
+                    rotor_speeds_cmd: cmd,
+                    initial,
+                    physics_hz: 1000.0,
+                },
+            )
+            .unwrap();
+            let dx = (Vector3::from(r.x) - Vector3::from(x)).norm();
+            let dw = (Vector3::from(r.w) - Vector3::from(w)).norm();
+            let dq = (nalgebra::Vector4::from(r.q_wxyz) - nalgebra::Vector4::from(q)).norm();
+            eprintln!("aero {aero} lag {motor_lag}: |dx| {dx:e} m, |dw| {dw:e} rad/s, |dq| {dq:e}");
+            assert!(
+                dx < 1e-8 && dw < 1e-8 && dq < 1e-8,
+                "aero {aero} lag {motor_lag}: {dx:e} m, {dw:e} rad/s, {dq:e}"
+            );
+        }
+    }
+
     /// The 1 kHz solution against a 16 kHz one for a tumbling, drifting
     /// crazyflie with aero and lag on: far below the 1e-6 m / 1e-6 rad/s
     /// comparison tolerance.
