@@ -700,6 +700,43 @@ mod tests {
     }
 
     #[test]
+    fn separate_touches_are_separate_contacts() {
+        // Two vehicles whose spheres touch, part, and touch again (moved by
+        // hand: the world does no collision response).
+        let cf = vehicle("crazyflie");
+        let h = cf.hover_rotor_speed();
+        let r = cf.collision_radius_m;
+        let mut w = world(vec![]);
+        for (id, x) in [(0u32, 0.0), (1, 3.0 * r)] {
+            w.add(
+                id,
+                cf.clone(),
+                MultirotorState::hovering(&cf, Vector3::new(x, 0.0, 1.0), 0.0),
+            )
+            .unwrap();
+            w.set_command(id, [h; 4]).unwrap();
+        }
+        let mut n = 0;
+        for (k, gap) in [3.0, 1.5, 1.5, 1.9, 3.0, 1.0, 0.5, 2.5]
+            .into_iter()
+            .enumerate()
+        {
+            w.body_mut(1).unwrap().state.p.x = gap * r;
+            for _ in 0..10 {
+                n += w
+                    .step(1e-3)
+                    .iter()
+                    .filter(|e| matches!(e, Event::VehicleContact { .. }))
+                    .count();
+            }
+            let expect = [0, 1, 1, 1, 1, 2, 2, 2][k];
+            assert_eq!(n, expect, "phase {k} gap {gap}");
+        }
+        assert_eq!(w.stats().vehicle_contacts, 2);
+        assert!((w.stats().min_separation_m.unwrap() - 0.5 * r).abs() < 1e-9);
+    }
+
+    #[test]
     fn min_separation_matches_brute_force_for_a_swarm() {
         let cf = vehicle("crazyflie");
         let h = cf.hover_rotor_speed();
