@@ -81,6 +81,10 @@ pub enum CaptError {
     TooFewGoals { robots: usize, goals: usize },
     #[error("{which}[{index}] has a non-finite coordinate")]
     NonFinite { which: &'static str, index: usize },
+    #[error("{which}[{index}] has a coordinate beyond ±1e100 m")]
+    OutOfRange { which: &'static str, index: usize },
+    #[error("internal error: {0}")]
+    Internal(String),
     #[error("radius must be a finite number > 0 m, got {0}")]
     InvalidRadius(f64),
     #[error("v_max must be a finite number > 0 m/s, got {0}")]
@@ -107,6 +111,8 @@ impl From<AssignmentError> for CaptError {
                 max_robots: limit,
                 max_goals: limit,
             },
+            AssignmentError::OutOfRange { which, index } => CaptError::OutOfRange { which, index },
+            AssignmentError::NoPerfectMatching => CaptError::Internal(e.to_string()),
         }
     }
 }
@@ -354,8 +360,14 @@ pub fn points_from_rows(
 }
 
 fn check_finite(points: &[[f64; 3]], which: &'static str) -> Result<(), CaptError> {
-    match points.iter().position(|p| !p.iter().all(|x| x.is_finite())) {
-        Some(index) => Err(CaptError::NonFinite { which, index }),
+    if let Some(index) = points.iter().position(|p| !p.iter().all(|x| x.is_finite())) {
+        return Err(CaptError::NonFinite { which, index });
+    }
+    match points.iter().position(|p| {
+        !p.iter()
+            .all(|x| x.abs() <= crate::assignment::MAX_COORDINATE_M)
+    }) {
+        Some(index) => Err(CaptError::OutOfRange { which, index }),
         None => Ok(()),
     }
 }
@@ -713,6 +725,17 @@ mod tests {
             Err(CaptError::TooLarge { .. })
         ));
         assert!(CaptConfig::default().max_robots >= 10_000);
+        assert_eq!(
+            solve(&p, &[[0.0; 3], [1e200, 0.0, 0.0]], 0.1, None).map(|_| ()),
+            Err(CaptError::OutOfRange {
+                which: "goals",
+                index: 1
+            })
+        );
+        // Large but accepted coordinates stay finite.
+        let far = [[1e99, 0.0, 0.0], [-1e99, 0.0, 0.0]];
+        let sol = solve(&far, &far, 0.1, None).expect("in range");
+        assert!(sol.cost.is_finite() && sol.duration_s == 0.0);
         // Shapes of raw rows.
         assert_eq!(
             points_from_rows(&[vec![1.0, 2.0], vec![1.0, 2.0, 3.0]], "starts"),

@@ -126,11 +126,25 @@ pub enum AssignmentError {
     NonFinite { which: &'static str, index: usize },
     #[error("more than {limit} points is not supported")]
     TooLarge { limit: usize },
+    #[error("{which}[{index}] has a coordinate beyond ±1e100 m")]
+    OutOfRange { which: &'static str, index: usize },
+    #[error("the sparse solver found no perfect matching (internal error)")]
+    NoPerfectMatching,
 }
 
+/// Largest accepted coordinate magnitude, m: keeps every squared distance
+/// (and sums of N of them) finite.
+pub const MAX_COORDINATE_M: f64 = 1e100;
+
 fn check_finite(points: &[[f64; 3]], which: &'static str) -> Result<(), AssignmentError> {
-    match points.iter().position(|p| !p.iter().all(|x| x.is_finite())) {
-        Some(index) => Err(AssignmentError::NonFinite { which, index }),
+    if let Some(index) = points.iter().position(|p| !p.iter().all(|x| x.is_finite())) {
+        return Err(AssignmentError::NonFinite { which, index });
+    }
+    match points
+        .iter()
+        .position(|p| !p.iter().all(|x| x.abs() <= MAX_COORDINATE_M))
+    {
+        Some(index) => Err(AssignmentError::OutOfRange { which, index }),
         None => Ok(()),
     }
 }
@@ -284,11 +298,17 @@ fn solve_checked(
     loop {
         // Safety net: widen the candidates of stuck searches.
         while let Err(stuck) = sap.augment_all() {
+            let mut added = 0;
             for &r in &stuck {
                 k_row[r] = (2 * k_row[r]).min(m);
                 buf.clear();
                 tree.k_nearest(&starts[r], k_row[r], &mut buf);
-                sap.add_edges(r, &buf);
+                added += sap.add_edges(r, &buf);
+            }
+            if added == 0 {
+                // Cannot happen with M >= N (a row with all M candidates
+                // always reaches a free goal); never loop forever.
+                return Err(AssignmentError::NoPerfectMatching);
             }
             if square {
                 sap.repair(&stuck);
