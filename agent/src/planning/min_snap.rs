@@ -633,6 +633,15 @@ impl QpBuilder<'_> {
         3 * self.n_seg() * self.pos_od.nc + seg * self.yaw_od.nc + k
     }
 
+    /// Variable scaling of segment `i`: the QP variables are
+    /// `y = ĉ / σ_i` with `σ_i = T̂_i^{r−1/2}`, so that every segment's cost
+    /// block is exactly `yᵀ Q_r y` whatever its duration (otherwise the
+    /// factor `T̂_i^{1−2r}` spreads the Hessian over many decades and the
+    /// solver's regularisation and tolerances distort the long segments).
+    fn sigma(&self, od: &OrderData, i: usize) -> f64 {
+        self.th[i].powf(od.r as f64 - 0.5)
+    }
+
     fn n_vars(&self) -> usize {
         self.n_seg() * (3 * self.pos_od.nc + self.yaw_od.nc)
     }
@@ -650,7 +659,7 @@ impl QpBuilder<'_> {
         // derivative q of segment i at s, w.r.t. nondimensional time
         let mut add_deriv = |row: &mut Row, i: usize, q: usize, s: f64, sign: f64| {
             deriv_row(nc, q, s, &mut buf);
-            let f = sign * self.th[i].powi(-(q as i32));
+            let f = sign * self.th[i].powi(-(q as i32)) * self.sigma(od, i);
             for (k, b) in buf.iter().enumerate() {
                 row.push(col(i, k), f * b);
             }
@@ -721,7 +730,7 @@ impl QpBuilder<'_> {
         let nc = self.pos_od.nc;
         let mut buf = vec![0.0; nc];
         deriv_row(nc, q, s, &mut buf);
-        let f = self.th[seg].powi(-(q as i32));
+        let f = self.th[seg].powi(-(q as i32)) * self.sigma(self.pos_od, seg);
         [0, 1, 2].map(|a| {
             let mut row = Row::default();
             for (k, b) in buf.iter().enumerate() {
@@ -882,12 +891,11 @@ impl QpBuilder<'_> {
             }
             cones.push(SupportedConeT::NonnegativeConeT(count));
         }
-        // ---- Hessian (upper triangle), each block scaled to max entry 1
+        // ---- Hessian (upper triangle): with the σ scaling every segment's
+        // block is Q_r; divided by its largest entry.
         let (mut hi, mut hj, mut hv) = (Vec::new(), Vec::new(), Vec::new());
-        let pos_scale =
-            self.th.iter().map(|t| t.powi(-7)).fold(0.0, f64::max) * self.pos_od.q.max();
-        let yaw_scale =
-            self.th.iter().map(|t| t.powi(-3)).fold(0.0, f64::max) * self.yaw_od.q.max();
+        let pos_scale = self.pos_od.q.max();
+        let yaw_scale = self.yaw_od.q.max();
         for i in 0..n {
             for (od, scale, cols) in [
                 (
@@ -897,7 +905,7 @@ impl QpBuilder<'_> {
                 ),
                 (self.yaw_od, yaw_scale, vec![self.yaw_col(i, 0)]),
             ] {
-                let f = self.th[i].powi(1 - 2 * od.r as i32) / scale;
+                let f = 1.0 / scale;
                 for c0 in cols {
                     for j in od.r..od.nc {
                         for k in j..od.nc {
@@ -922,8 +930,13 @@ impl QpBuilder<'_> {
         }
         let m = b.len();
         let amat = CscMatrix::new_from_triplets(m, n_vars, ai, aj, av);
+        // Tighter than Clarabel's defaults (1e-8): the cost is compared
+        // across solvers and used in finite differences for time refinement.
         let settings = DefaultSettings::<f64> {
             verbose: false,
+            tol_gap_abs: 1e-9,
+            tol_gap_rel: 1e-9,
+            tol_feas: 1e-9,
             ..Default::default()
         };
         let mut solver = DefaultSolver::new(&pmat, &q, &amat, &b, &cones, settings)
@@ -948,11 +961,20 @@ impl QpBuilder<'_> {
             equality_rows: eq_rows.len(),
             cone_rows: m - eq_rows.len(),
         };
-        let nc = self.pos_od.nc;
+        // back from y to the scaled coefficients ĉ = σ y
+        let unscale = |od: &OrderData, col: &dyn Fn(usize, usize) -> usize| -> Vec<f64> {
+            (0..n)
+                .flat_map(|i| {
+                    let sg = self.sigma(od, i);
+                    (0..od.nc).map(move |k| (i, k, sg))
+                })
+                .map(|(i, k, sg)| sg * x[col(i, k)])
+                .collect()
+        };
         let pos = (0..3)
-            .map(|a| x[self.pos_col(a, 0, 0)..self.pos_col(a, 0, 0) + n * nc].to_vec())
+            .map(|a| unscale(self.pos_od, &|i, k| self.pos_col(a, i, k)))
             .collect();
-        let yaw = x[self.yaw_col(0, 0)..self.yaw_col(0, 0) + n * self.yaw_od.nc].to_vec();
+        let yaw = unscale(self.yaw_od, &|i, k| self.yaw_col(i, k));
         Ok((pos, yaw, stats))
     }
 

@@ -421,22 +421,24 @@ fn velocity_bound_holds_at_samples_and_within_the_sampling_margin() {
 fn per_axis_velocity_and_acceleration_boxes() {
     let (pts, times) = five_waypoints();
     let mut req = request(&pts, &times);
-    req.segment_times_s = Some(times.iter().map(|t| t * 1.3).collect());
-    req.v_max_m_s = Some(1.6);
-    req.a_max_m_s2 = Some(3.0);
-    req.limit_norm = LimitNorm::PerAxis;
-    let res = plan(&req).unwrap();
-    check_solution(&req, &res.trajectory);
+    req.segment_times_s = Some(times.iter().map(|t| t * 1.2).collect());
     let k = req.samples_per_segment;
     let vinf = |o: &swarm_proto::trajectory::FlatOutputs| o.v.amax();
     let ainf = |o: &swarm_proto::trajectory::FlatOutputs| o.a.amax();
-    assert!(sample_max(&res.trajectory, k, vinf) <= 1.6 * (1.0 + 1e-6));
-    assert!(sample_max(&res.trajectory, k, ainf) <= 3.0 * (1.0 + 1e-6));
-    let mut uc = req.clone();
-    uc.v_max_m_s = None;
-    uc.a_max_m_s2 = None;
-    let uc = plan(&uc).unwrap();
-    assert!(sample_max(&uc.trajectory, k, vinf) > 1.6 || sample_max(&uc.trajectory, k, ainf) > 3.0);
+    let uc = plan(&req).unwrap();
+    let (pv, pa) = (
+        sample_max(&uc.trajectory, k, vinf),
+        sample_max(&uc.trajectory, k, ainf),
+    );
+    let (v_max, a_max) = (0.9 * pv, 0.9 * pa);
+    req.v_max_m_s = Some(v_max);
+    req.a_max_m_s2 = Some(a_max);
+    req.limit_norm = LimitNorm::PerAxis;
+    let res = plan(&req).unwrap();
+    check_solution(&req, &res.trajectory);
+    assert!(sample_max(&res.trajectory, k, vinf) <= v_max * (1.0 + 1e-6));
+    assert!(sample_max(&res.trajectory, k, ainf) <= a_max * (1.0 + 1e-6));
+    assert!(res.cost.snap > uc.cost.snap);
 }
 
 fn crazyflie_thrust() -> ThrustLimit {
@@ -461,20 +463,25 @@ fn thrust_bound_respected_at_samples() {
         [1.0, 1.0, 0.5],
         [0.0, 1.0, 1.0],
     ];
-    let times = vec![0.9, 0.9, 0.9];
-    let mut req = request(&pts, &times);
+    let mut req = request(&pts, &[1.0, 1.0, 1.0]);
+    let k = req.samples_per_segment;
+    // times at which the unconstrained solution just meets the thrust
+    // bound (uniform scaling), then 8 % faster: the bound must bind
+    let limits = DynamicLimits {
+        thrust: Some(th),
+        ..Default::default()
+    };
+    let alpha =
+        super::time_allocation::required_time_scale(&plan(&req).unwrap().trajectory, &limits, k);
+    let times = vec![0.92 * alpha; 3];
+    req.segment_times_s = Some(times);
     let thrust = |o: &swarm_proto::trajectory::FlatOutputs| {
         th.mass_kg * (o.a + Vector3::new(0.0, 0.0, G)).norm()
     };
-    let k = req.samples_per_segment;
     let uc = plan(&req).unwrap();
     let peak_free = sample_max(&uc.trajectory, k, thrust);
-    assert!(
-        peak_free > th.max_thrust_n,
-        "test needs an aggressive trajectory: {peak_free}"
-    );
+    assert!(peak_free > th.max_thrust_n * 1.05, "{peak_free}");
     req.thrust = Some(th);
-    req.segment_times_s = Some(vec![1.2, 1.2, 1.2]);
     let res = plan(&req).unwrap();
     check_solution(&req, &res.trajectory);
     assert!(sample_max(&res.trajectory, k, thrust) <= th.max_thrust_n * (1.0 + 1e-6));
@@ -491,6 +498,8 @@ fn thrust_bound_respected_at_samples() {
         "rest at the end: {}",
         last.thrust_n
     );
+    let peak_plot = samples.iter().map(|s| s.thrust_n).fold(0.0, f64::max);
+    assert!(peak_plot > 0.9 * th.max_thrust_n);
 }
 
 fn distance_to_line(p: Vector3<f64>, a: Vector3<f64>, b: Vector3<f64>) -> f64 {
@@ -510,13 +519,15 @@ fn corridor_is_respected() {
     let times = vec![2.0, 2.0, 2.0];
     let mut req = request(&pts, &times);
     let w = 0.05;
-    let dist = |traj: &Trajectory, i: usize, tau: f64| {
-        let p = traj.segments[i].eval_local(tau).p;
+    let dist = |traj: &Trajectory, i: usize, s: f64| {
+        let seg = &traj.segments[i];
+        let p = seg.eval_local(seg.duration_s * s).p;
         distance_to_line(p, Vector3::from(pts[i]), Vector3::from(pts[i + 1]))
     };
     let uc = plan(&req).unwrap();
     let worst_free = (0..3)
-        .map(|i| dist(&uc.trajectory, i, 1.0))
+        .flat_map(|i| (0..=100).map(move |j| (i, j as f64 / 100.0)))
+        .map(|(i, s)| dist(&uc.trajectory, i, s))
         .fold(0.0, f64::max);
     assert!(
         worst_free > 2.0 * w,
@@ -527,21 +538,20 @@ fn corridor_is_respected() {
     check_solution(&req, &res.trajectory);
     let k = req.samples_per_segment;
     for i in 0..3 {
-        let seg = &res.trajectory.segments[i];
-        let mut amax = 0.0f64;
-        for j in 0..=400 {
-            amax = amax.max(seg.eval_local(seg.duration_s * j as f64 / 400.0).a.norm());
+        for j in 0..=k {
+            let d = dist(&res.trajectory, i, j as f64 / k as f64);
+            assert!(d <= w * (1.0 + 1e-6), "sample {i}/{j}: {d}");
         }
+        let seg = &res.trajectory.segments[i];
+        let amax = (0..=400)
+            .map(|j| seg.eval_local(seg.duration_s * j as f64 / 400.0).a.norm())
+            .fold(0.0, f64::max);
         let h = seg.duration_s / k as f64;
         for j in 0..=400 {
-            let tau = seg.duration_s * j as f64 / 400.0;
-            let d = dist(&res.trajectory, i, tau);
-            if j % (400 / k.min(400)) == 0 && (400 % k == 0) {
-                assert!(d <= w * (1.0 + 1e-6), "sample {i}/{j}: {d}");
-            }
+            let d = dist(&res.trajectory, i, j as f64 / 400.0);
             assert!(
                 d <= w * (1.0 + 1e-6) + h * h / 8.0 * amax,
-                "segment {i} τ={tau}: {d}"
+                "segment {i} s={j}/400: {d}"
             );
         }
     }
