@@ -71,7 +71,7 @@ impl GroundStackConfig {
             ekf: EkfConfig::default(),
             wheel_pi,
             calibrated_sigma: [0.003, 0.003, 0.3f64.to_radians()],
-            total_max_inv_abs_d: 2.0,
+            total_max_inv_abs_d: 0.3,
             params,
             field,
             initial_guess,

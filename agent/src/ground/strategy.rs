@@ -401,7 +401,7 @@ impl Strategy {
                         }
                     }
                     let end = self.config.match_duration_s - self.config.return_margin_s;
-                    let open = self.targets.iter().any(|s| *s == TargetStatus::Open);
+                    let open = self.targets.contains(&TargetStatus::Open);
                     if (open || self.config.patrol) && t + 15.0 < end {
                         self.route = vec![self.base_node, self.exit_node];
                         self.route_pos = 1;

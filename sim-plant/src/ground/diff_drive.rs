@@ -222,9 +222,8 @@ impl DiffDrive {
                 minv[0][0] * tau[0] + minv[0][1] * tau[1],
                 minv[1][0] * tau[0] + minv[1][1] * tau[1],
             ];
-            for j in 0..2 {
-                let w = self.wheel_speed_rad_s[j] + h * acc[j];
-                self.wheel_speed_rad_s[j] = apply_coulomb(w, coulomb, m_diag, h);
+            for (w, a) in self.wheel_speed_rad_s.iter_mut().zip(acc) {
+                *w = apply_coulomb(*w + h * a, coulomb, m_diag, h);
             }
             // 3. Contacts: velocity impulses then positional projection.
             let contacts = self.contacts(arena, opponent, CONTACT_MARGIN_M);
