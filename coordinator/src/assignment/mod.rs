@@ -40,6 +40,10 @@ use sparse_shortest_augmenting_path::{SparseSap, NONE};
 pub struct AssignmentConfig {
     /// Initial candidate goals per robot (its nearest goals).
     pub k_nearest: usize,
+    /// The same for planar instances (all points in an axis-aligned plane,
+    /// e.g. z = 0): 2-D optimal transport is longer-range, so more
+    /// candidates pay off (measured: 2-D N = 10000, 1.8 s instead of 3.5 s).
+    pub k_nearest_planar: usize,
     /// Initial candidate robots per goal (its nearest robots; used when
     /// `M <= 4N`).
     pub k_reverse: usize,
@@ -60,6 +64,7 @@ impl Default for AssignmentConfig {
     fn default() -> Self {
         AssignmentConfig {
             k_nearest: 8,
+            k_nearest_planar: 16,
             k_reverse: 8,
             row_reduction_passes: 2,
             dense_max_pairs: 4096,
@@ -147,6 +152,20 @@ fn check_finite(points: &[[f64; 3]], which: &'static str) -> Result<(), Assignme
         Some(index) => Err(AssignmentError::OutOfRange { which, index }),
         None => Ok(()),
     }
+}
+
+/// Whether all points lie in one axis-aligned plane (zero extent along
+/// some axis).
+fn is_axis_planar(a: &[[f64; 3]], b: &[[f64; 3]]) -> bool {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in a.iter().chain(b) {
+        for k in 0..3 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    (0..3).any(|k| hi[k] - lo[k] <= 0.0)
 }
 
 /// Minimum of `Σ_i |starts_i - goals_φ(i)|²` over injective `φ`, with an
@@ -260,7 +279,12 @@ fn solve_checked(
     }
 
     let mut sap = SparseSap::new(n, m);
-    let k0 = config.k_nearest.clamp(1, m);
+    let k0 = if is_axis_planar(starts, goals) {
+        config.k_nearest_planar
+    } else {
+        config.k_nearest
+    }
+    .clamp(1, m);
     let mut k_row = vec![k0; n];
     let mut buf = Vec::new();
     for (i, s) in starts.iter().enumerate() {
