@@ -46,7 +46,8 @@ pub struct GroundStackConfig {
     pub wheel_pi: WheelPiGains,
     /// EKF covariance right after calibration.
     pub calibrated_sigma: [f64; 3],
-    /// Reject ToTal fixes with `1/|D|` above this, m⁻².
+    /// Reject ToTal fixes with `1/|D|` above this, m⁻² (the median over the
+    /// table is 0.03 m⁻², see `tests/ground_total.rs`).
     pub total_max_inv_abs_d: f64,
 }
 

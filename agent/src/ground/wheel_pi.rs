@@ -12,7 +12,7 @@
 //!
 //! The controller adds the back-EMF estimate to its output,
 //! `u = u_PI + k̂_e ρ ω_meas`, which cancels the `−k_e ρ ω` term, leaving
-//! (with `b₀ = ρ η k_t /(R_a J)`, `a = ρ² η K_v / J ≈ 0.2 s⁻¹`)
+//! (with `b₀ = ρ η k_t /(R_a J)`, `a = ρ² η K_v / J ≈ 0.08 s⁻¹`)
 //! `ω̇ = b₀ u_PI − a ω`: a first-order (almost pure-integrator) plant.
 //!
 //! # Pole placement
@@ -28,9 +28,9 @@
 //! with `ζ = 1` and setpoint weight `β = ω_n/(2ω_n − a) ≈ ½` its zero cancels one
 //! pole and the step response is first order, `1 − e^{−ω_n t}` (no
 //! overshoot; with `β = 1` the zero at `ω_n/2` gives 13.5 %). For the shipped
-//! motor `b₀ ≈ 76.6 rad s⁻²/V`; `ω_n = 60 rad/s` (ten times below the 1 kHz
+//! motor `b₀ ≈ 76.7 rad s⁻²/V`; `ω_n = 60 rad/s` (ten times below the 1 kHz
 //! Nyquist rate, 2.4 × faster than the open-loop 29 ms) gives
-//! `K_p ≈ 1.56 V/(rad/s)`, `K_i ≈ 47 V/rad`.
+//! `K_p ≈ 1.563 V/(rad/s)`, `K_i ≈ 46.9 V/rad`.
 //!
 //! The report's gains `K_p = 1.535`, `K_i = 1.033` (tuned in Simulink for
 //! the minibot at 1 ms) are the starting point: read in the same units for
