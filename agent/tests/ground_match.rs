@@ -309,3 +309,42 @@ fn full_match_scores_avoids_the_opponent_and_ends_in_base() {
     assert!(rep.transitions.iter().any(|(_, m)| *m == "avoid"));
     assert_eq!(rep.transitions.last().map(|x| x.1), Some("end"));
 }
+
+/// Seed sweep (not run by default): `-- --ignored --nocapture seed_sweep`.
+#[test]
+#[ignore]
+fn seed_sweep() {
+    for seed in 1..=8u64 {
+        let loc = run(&Setup {
+            seed,
+            duration_s: 180.0,
+            opponent: Some(opponent_script()),
+            patrol: true,
+            slip: SlipModel::default(),
+        });
+        let (lo, hi) = chi2_3_bounds_95();
+        let inside = loc.nees.iter().filter(|e| **e >= lo && **e <= hi).count() as f64
+            / loc.nees.len() as f64;
+        let mean = loc.nees.iter().sum::<f64>() / loc.nees.len() as f64;
+        let m = run(&Setup {
+            seed,
+            duration_s: 100.0,
+            opponent: Some(opponent_script()),
+            patrol: false,
+            slip: SlipModel::default(),
+        });
+        eprintln!(
+            "SEED {seed}: loc pos {:.4} m head {:.3}° odo {:.3} m NEES {:.2} {:.1}% | match score {} opp contacts {} gap {:.3} avoid {} in base {}",
+            loc.ekf_pos_rms_m,
+            loc.ekf_heading_rms_rad.to_degrees(),
+            loc.odo_pos_rms_m,
+            mean,
+            100.0 * inside,
+            m.score,
+            m.contacts.opponent,
+            m.min_opponent_gap_m,
+            m.avoid_count,
+            m.in_base
+        );
+    }
+}
