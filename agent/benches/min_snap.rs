@@ -62,23 +62,10 @@ fn bench(c: &mut Criterion) {
         res.stats.cone_rows,
         res.stats.iterations
     );
-    eprintln!("clarabel solve() time: {:.3} ms", res.stats.clarabel_solve_time_s * 1e3);
-    for k in [4usize, 6, 8, 12, 16] {
-        let mut r = constrained.clone();
-        r.samples_per_segment = k;
-        let mut r1 = r.clone();
-        r1.thrust = None;
-        let a = plan(&r).expect("plan");
-        let b = plan(&r1).expect("plan");
-        eprintln!(
-            "K={k}: v+thrust {} it {:.3} ms cost {:.6}; v only {} it {:.3} ms",
-            a.stats.iterations,
-            a.stats.clarabel_solve_time_s * 1e3,
-            a.cost.snap,
-            b.stats.iterations,
-            b.stats.clarabel_solve_time_s * 1e3
-        );
-    }
+    eprintln!(
+        "clarabel solve() time: {:.3} ms",
+        res.stats.clarabel_solve_time_s * 1e3
+    );
     let r2 = plan(&clarabel).expect("plan");
     eprintln!(
         "equality-only clarabel: {} iterations, solve() {:.3} ms",

@@ -330,7 +330,7 @@ impl Scaling {
                 l_ref = l_ref.max(n * t_ref.powi(q as i32));
             }
         }
-        if !(l_ref > 1e-9) {
+        if !l_ref.is_finite() || l_ref <= 1e-9 {
             l_ref = 1.0;
         }
         Self {

@@ -43,7 +43,7 @@ pub fn sample_trajectory(
         .map_err(|e| PlanError::InvalidRequest(format!("trajectory: {e}")))?;
     let duration = traj.duration();
     let steps = (duration / dt_s).ceil();
-    if !(steps < MAX_SAMPLES as f64) {
+    if !steps.is_finite() || steps >= MAX_SAMPLES as f64 {
         return Err(PlanError::InvalidRequest(format!(
             "dt_s = {dt_s} s gives more than {MAX_SAMPLES} samples"
         )));
