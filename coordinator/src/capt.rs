@@ -11,7 +11,7 @@
 //!    `β(τ) = 10τ³ - 15τ⁴ + 6τ⁵`, `τ = t / T` (zero velocity and acceleration
 //!    at both ends), all arriving at the common time `T`.
 //!
-//! **Separation assumption** (the paper's assumption on the problem, Sec. 3,
+//! **Separation assumption** (the paper's assumption on the problem statement,
 //! under which its Theorem on C-CAPT guarantees a clearance of more than
 //! `2R` between robots of radius `R` at all times): starts are pairwise at
 //! least `2√2·R` apart and goals are pairwise at least `2√2·R` apart. This

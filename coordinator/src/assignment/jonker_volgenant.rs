@@ -102,7 +102,7 @@ pub fn solve_dense(rows: usize, cols: usize, cost: &[f64]) -> Result<DenseSoluti
             }
             i = col_to_row[j];
         }
-        // Dual update (Crouse 2016, Alg. 1 lines 19-23).
+        // Dual update of the shortest-path step (Crouse 2016).
         u[cur_row] += min_val;
         for &r in &scanned_rows {
             if r != cur_row {

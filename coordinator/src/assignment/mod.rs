@@ -1,6 +1,6 @@
 //! Exact minimum-cost rectangular assignment on squared Euclidean costs
 //! (the assignment step of centralized CAPT, Turpin, Michael & Kumar 2014,
-//! IJRR 33(1), Sec. 4): `N` robots, `M >= N` goals, points in 3-D (2-D
+//! IJRR 33(1), the centralized C-CAPT): `N` robots, `M >= N` goals, points in 3-D (2-D
 //! inputs have z = 0).
 //!
 //! Method ([`solve_assignment`]):

@@ -6,20 +6,24 @@
 //! Only candidate edges (row, column) are known. The solver keeps duals
 //! `(u, v)` with the invariants of a rectangular SAP:
 //!
-//! 1. `c_ij - u_i - v_j >= -tol` on every candidate edge;
+//! 1. `c_ij - u_i - v_j >= 0` on every candidate edge (up to rounding; the
+//!    searches clamp negative reduced costs to 0);
 //! 2. equality on matched edges;
 //! 3. `v_j <= 0` on every column and `v_j = 0` on unmatched columns.
 //!
 //! Invariant 3 is what makes the result optimal for the *rectangular*
 //! problem (see [`super::dual_certificate`]): the Dijkstra search stops at
 //! the first unmatched column it pops, and unmatched columns are never
-//! scanned before that, so their `v_j` stays 0.
+//! scanned before that, so their `v_j` stays 0. It holds from zero duals,
+//! where every `M > N` solve starts.
 //!
-//! Warm start ([`SparseSap::add_edges`] + [`SparseSap::repair`], square
-//! problems): new edges with negative reduced cost are made feasible by
-//! lowering `u_i`, which unmatches row `i`; the freed rows are re-augmented.
-//! (For `M > N` the freed column would need `v_j = 0` again, which cascades;
-//! the caller re-solves from zero duals instead.)
+//! Warm start for square problems (`M = N`): [`SparseSap::add_edges`], then
+//! [`SparseSap::release`] the rows the certificate found violated (they get
+//! `u_i = min_j (c_ij - v_j)` and lose their goal) and re-augment them. `v`
+//! may then have any sign, which is harmless because every column ends up
+//! matched and the certificate shifts `v` by its maximum. (For `M > N` a
+//! freed column would need `v_j = 0` again, which cascades; the caller
+//! re-solves from zero duals instead.)
 
 use super::dual_certificate::EDGE_RELATIVE_EPS;
 use std::cmp::Ordering;
@@ -141,7 +145,7 @@ impl SparseSap {
         }
     }
 
-    /// Augmenting row reduction (Jonker & Volgenant 1987, Sec. 4.2): an
+    /// Augmenting row reduction (Jonker & Volgenant 1987): an
     /// auction-like pass where each free row takes its cheapest column `j1`
     /// at price `v_j1 -= (w2 - w1)` (`w1 <= w2` its two smallest `c_ij - v_j`)
     /// and may displace the column's row. Only decreases `v` of columns that
@@ -309,7 +313,7 @@ impl SparseSap {
     }
 
     /// One Dijkstra search from free row `cur_row` over reduced costs, dual
-    /// update and augmentation (Crouse 2016, Alg. 1, sparse).
+    /// update and augmentation (as in Crouse 2016, over candidate edges only).
     pub fn augment(&mut self, cur_row: usize) -> Result<(), Vec<usize>> {
         self.searches += 1;
         self.reset_scratch();
