@@ -10,5 +10,9 @@
 pub mod control;
 pub mod estimation;
 pub mod planning;
+pub mod onboard;
+pub mod reference;
 pub mod formation;
 pub mod ground;
+#[cfg(feature = "runtime")]
+pub mod node;

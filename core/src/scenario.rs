@@ -245,15 +245,18 @@ pub struct VehicleGroup {
     pub estimator: EstimatorKind,
 }
 
-/// Which agents a mission step addresses.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+/// Which agents a mission step addresses: `"all"` or a list of ids.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(untagged)]
 pub enum AgentSelector {
-    #[default]
-    #[serde(skip)]
-    All,
     Named(String),
     Ids(Vec<u32>),
+}
+
+impl Default for AgentSelector {
+    fn default() -> Self {
+        AgentSelector::Named("all".into())
+    }
 }
 
 /// A mission action; positions are absolute unless `relative` is true, in
@@ -317,7 +320,7 @@ pub struct MissionStep {
 }
 
 fn all_agents() -> AgentSelector {
-    AgentSelector::All
+    AgentSelector::default()
 }
 
 /// A whole scenario file.
@@ -465,7 +468,7 @@ impl Scenario {
 impl AgentSelector {
     pub fn includes(&self, id: u32) -> bool {
         match self {
-            AgentSelector::All | AgentSelector::Named(_) => true,
+            AgentSelector::Named(_) => true,
             AgentSelector::Ids(v) => v.contains(&id),
         }
     }

@@ -31,4 +31,21 @@ pub enum CommandKind {
     Hover,
     /// Follow a trajectory (its `t0_s` is simulation time).
     FollowTrajectory { trajectory: Trajectory },
+    /// Horizontal circle about `center`, starting at `center + (r, 0, 0)`,
+    /// entered and left with a smooth speed ramp of `ramp_s`.
+    Circle {
+        center: [f64; 3],
+        radius_m: f64,
+        period_s: f64,
+        laps: f64,
+        ramp_s: f64,
+    },
+    /// Figure eight `x = a sin(ωs)`, `y = b sin(2ωs)` about `center` (starts at the centre).
+    FigureEight {
+        center: [f64; 3],
+        size_m: [f64; 2],
+        period_s: f64,
+        laps: f64,
+        ramp_s: f64,
+    },
 }

@@ -29,8 +29,12 @@ pub enum EventKind {
     ObstacleContact { id: u32, obstacle: usize },
     /// A vehicle hit the ground faster than the landing limit.
     Crash { id: u32, speed_m_s: f64 },
+    /// A touchdown slower than the crash speed but faster than a gentle landing.
+    HardLanding { id: u32, speed_m_s: f64 },
     /// A vehicle came to rest on the ground.
     Landed { id: u32 },
+    /// A resting vehicle left the ground.
+    Liftoff { id: u32 },
     AgentJoined { id: u32 },
     AgentLeft { id: u32 },
 }
@@ -52,8 +56,10 @@ pub struct AgentReport {
     pub vehicle: String,
     pub ticks: u64,
     pub missed_ticks: u64,
-    pub est_rmse_m: f64,
-    pub track_rmse_m: f64,
+    /// `None` when the agent never reported an estimate.
+    pub est_rmse_m: Option<f64>,
+    /// `None` when the agent never tracked (mode `track`).
+    pub track_rmse_m: Option<f64>,
     pub track_max_m: f64,
     pub final_p: [f64; 3],
     pub final_mode: String,
@@ -70,11 +76,24 @@ pub struct PlantReport {
     pub ticks: u64,
     pub missed_ticks: u64,
     pub collisions: u64,
-    pub min_separation_m: f64,
-    pub est_rmse_m: f64,
-    pub track_rmse_m: f64,
+    /// Smallest centre distance between two vehicles over the run; `None` with fewer than two.
+    pub min_separation_m: Option<f64>,
+    pub est_rmse_m: Option<f64>,
+    pub track_rmse_m: Option<f64>,
     pub agents: Vec<AgentReport>,
     /// Messages the plant dropped as malformed.
     pub malformed: u64,
     pub finished: bool,
+    /// Sensor frame published → actuators received, wall µs, over all answered ticks.
+    pub latency_us: Option<Percentiles>,
+}
+
+/// Percentiles of a sample.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Percentiles {
+    pub p50: f64,
+    pub p90: f64,
+    pub p99: f64,
+    pub max: f64,
+    pub count: u64,
 }

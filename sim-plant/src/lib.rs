@@ -7,3 +7,9 @@ pub mod multirotor;
 pub mod open_loop;
 pub mod sensors;
 pub mod world;
+pub mod lockstep;
+pub mod scoring;
+
+/// The lockstep Zenoh node (the `runtime` feature).
+#[cfg(feature = "runtime")]
+pub mod node;

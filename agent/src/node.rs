@@ -1,0 +1,191 @@
+//! The agent's runtime shell: tokio + Zenoh around [`crate::onboard::Onboard`].
+//!
+//! Keys (see `docs/KEYS.md`): subscribes to its sensor frames and commands,
+//! publishes actuator commands (every tick) and its state (50 Hz of
+//! simulation time), declares a liveliness token. It joins the plant's
+//! lockstep barrier with a `Join` message repeated until the first frame
+//! arrives, and exits 0 when the plant leaves after having been seen.
+
+use crate::onboard::Onboard;
+use anyhow::{anyhow, bail, Context, Result};
+use std::path::PathBuf;
+use std::time::Duration;
+use swarm_core::scenario::Scenario;
+use swarm_core::vehicle::{default_vehicle_dir, VehicleSpec};
+use swarm_net::NetArgs;
+use swarm_proto::agent_to_plant::{Actuators, AgentToPlant, Join};
+use swarm_proto::operator::AgentCommand;
+use swarm_proto::plant_to_agent::SensorFrame;
+use swarm_proto::{encode, DecodeStats, SCHEMA_VERSION};
+use tokio::sync::mpsc;
+use zenoh::qos::CongestionControl;
+use zenoh::sample::SampleKind;
+
+/// State is published every this many seconds of simulation time.
+const STATE_PERIOD_S: f64 = 0.02;
+
+#[derive(clap::Parser, Debug)]
+#[command(name = "swarm-agent", version, about = "One robot of the swarm: estimation and control over Zenoh")]
+pub struct AgentArgs {
+    #[command(flatten)]
+    pub net: NetArgs,
+    /// This agent's id (its vehicle entry in the scenario).
+    #[arg(long)]
+    pub id: u32,
+    /// Scenario file (the agent reads its own vehicle entry and mission).
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// Folder of vehicle files.
+    #[arg(long)]
+    pub vehicles: Option<PathBuf>,
+}
+
+enum Input {
+    Frame(Vec<u8>),
+    Command(String, Vec<u8>),
+    PlantAlive(bool),
+}
+
+pub async fn run(args: AgentArgs) -> Result<()> {
+    let scenario = Scenario::load(&args.scenario)?;
+    let entry = scenario
+        .vehicle(args.id)
+        .ok_or_else(|| anyhow!("vehicle id {} is not in scenario {}", args.id, args.scenario.display()))?
+        .clone();
+    let dir = args.vehicles.clone().unwrap_or_else(default_vehicle_dir);
+    let params = match VehicleSpec::resolve(&entry.vehicle, &dir)? {
+        VehicleSpec::Multirotor(m) => m,
+        other => bail!("agent {}: vehicle kind of '{}' is not supported by this agent", args.id, other.name()),
+    };
+    let vehicle_name = params.name.clone();
+    let mut onboard = Onboard::new(&scenario, &entry, params).context("building the onboard software")?;
+
+    let keys = args.net.keys()?;
+    let session = args.net.open(&format!("agent-{}", args.id)).await?;
+    let (tx, mut rx) = mpsc::unbounded_channel::<Input>();
+
+    let sensors_key = keys.agent_sensors(args.id);
+    let t1 = tx.clone();
+    let _sensors = session
+        .declare_subscriber(&sensors_key)
+        .callback(move |s| {
+            let _ = t1.send(Input::Frame(s.payload().to_bytes().into_owned()));
+        })
+        .await
+        .map_err(|e| anyhow!("subscribing {sensors_key}: {e}"))?;
+    let mut command_subs = Vec::new();
+    for key in [keys.agent_command(args.id), keys.broadcast_command()] {
+        let t2 = tx.clone();
+        let k2 = key.clone();
+        command_subs.push(
+            session
+                .declare_subscriber(&key)
+                .callback(move |s| {
+                    let _ = t2.send(Input::Command(k2.clone(), s.payload().to_bytes().into_owned()));
+                })
+                .await
+                .map_err(|e| anyhow!("subscribing {key}: {e}"))?,
+        );
+    }
+    let t3 = tx.clone();
+    let _plant_alive = session
+        .liveliness()
+        .declare_subscriber(keys.plant_alive())
+        .history(true)
+        .callback(move |s| {
+            let _ = t3.send(Input::PlantAlive(s.kind() == SampleKind::Put));
+        })
+        .await
+        .map_err(|e| anyhow!("watching plant liveliness: {e}"))?;
+
+    let actuators = session
+        .declare_publisher(keys.agent_actuators(args.id))
+        .congestion_control(CongestionControl::Block)
+        .express(true)
+        .await
+        .map_err(|e| anyhow!("declaring the actuator publisher: {e}"))?;
+    let state_pub = session
+        .declare_publisher(keys.agent_state(args.id))
+        .await
+        .map_err(|e| anyhow!("declaring the state publisher: {e}"))?;
+    let _token = session
+        .liveliness()
+        .declare_token(keys.agent_alive(args.id))
+        .await
+        .map_err(|e| anyhow!("declaring liveliness: {e}"))?;
+    tracing::info!(id = args.id, vehicle = %vehicle_name, estimator = ?entry.estimator, "agent up, joining the plant");
+
+    let join = encode(&AgentToPlant::Join(Join {
+        schema: SCHEMA_VERSION,
+        id: args.id,
+        vehicle: vehicle_name.clone(),
+    }))?;
+    let mut stats = DecodeStats::default();
+    let mut joined = false;
+    let mut plant_seen = false;
+    let mut next_state_t = f64::NEG_INFINITY;
+    let mut join_timer = tokio::time::interval(Duration::from_millis(100));
+    let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        .context("installing the SIGTERM handler")?;
+    let mut ticks: u64 = 0;
+
+    loop {
+        tokio::select! {
+            _ = join_timer.tick(), if !joined => {
+                actuators.put(join.clone()).await.map_err(|e| anyhow!("sending join: {e}"))?;
+            }
+            _ = tokio::signal::ctrl_c() => { tracing::info!("interrupted"); break; }
+            _ = sigterm.recv() => { tracing::info!("terminated"); break; }
+            input = rx.recv() => {
+                let Some(input) = input else { break };
+                match input {
+                    Input::Frame(bytes) => {
+                        let Some(frame) = stats.decode::<SensorFrame>(&sensors_key, &bytes) else { continue };
+                        if frame.id != args.id || !frame.t.is_finite() || !(frame.dt > 0.0) {
+                            stats.record(&sensors_key, &"frame for another id or with bad time");
+                            continue;
+                        }
+                        joined = true;
+                        ticks += 1;
+                        let out = onboard.step(&frame);
+                        let msg = AgentToPlant::Actuators(Actuators {
+                            schema: SCHEMA_VERSION,
+                            id: args.id,
+                            tick: frame.tick,
+                            command: out.command,
+                            telemetry: out.telemetry,
+                        });
+                        actuators.put(encode(&msg)?).await.map_err(|e| anyhow!("sending actuators: {e}"))?;
+                        if frame.t >= next_state_t {
+                            next_state_t = frame.t + STATE_PERIOD_S - 1e-9;
+                            if let Some(st) = out.state {
+                                state_pub.put(encode(&st)?).await.map_err(|e| anyhow!("publishing state: {e}"))?;
+                            }
+                        }
+                    }
+                    Input::Command(key, bytes) => {
+                        if let Some(cmd) = stats.decode::<AgentCommand>(&key, &bytes) {
+                            if let Err(e) = onboard.command(cmd.at_t, cmd.command) {
+                                tracing::warn!(key, reason = %e, "command rejected");
+                            }
+                        }
+                    }
+                    Input::PlantAlive(alive) => {
+                        if alive {
+                            plant_seen = true;
+                        } else if plant_seen {
+                            tracing::info!(ticks, "plant left: run over");
+                            break;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    if stats.total() > 0 {
+        tracing::warn!(dropped = stats.total(), "malformed messages dropped");
+    }
+    drop(_token);
+    session.close().await.map_err(|e| anyhow!("closing session: {e}"))?;
+    Ok(())
+}

@@ -1,0 +1,482 @@
+//! The onboard software of one quadrotor, composed from the pure modules:
+//! estimator → mission/reference → controller → motor commands.
+//!
+//! [`Onboard::step`] is called once per sensor frame (the lockstep tick) and
+//! is a pure function of its inputs and its own state: the node only moves
+//! bytes. Mission steps of the scenario are queued with their simulation
+//! times; operator commands arrive through [`Onboard::command`].
+
+use crate::control::{ControlError, Se3Controller, Se3Gains, VehicleState};
+use crate::estimation::mocap::MocapEstimator;
+use crate::reference::{Periodic, Reference};
+use nalgebra::Vector3;
+use swarm_core::scenario::{EstimatorKind, MissionAction, Scenario, VehicleEntry};
+use swarm_core::so3;
+use swarm_core::vehicle::MultirotorParams;
+use swarm_proto::agent_state::AgentState;
+use swarm_proto::agent_to_plant::{ActuatorCommand, Telemetry};
+use swarm_proto::operator::CommandKind;
+use swarm_proto::plant_to_agent::SensorFrame;
+use swarm_proto::trajectory::{FlatOutputs, Trajectory};
+use swarm_proto::SCHEMA_VERSION;
+
+/// Height below the ground the landing trajectory aims at, m, so that the
+/// vehicle settles on the ground with a small downward push.
+const LAND_TARGET_BELOW_GROUND_M: f64 = 0.05;
+/// Below this estimated height after a landing the rotors are stopped, m.
+const LANDED_HEIGHT_M: f64 = 0.03;
+
+/// The agent's flight mode (published as the lowercase `mode` string).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    Landed,
+    Takeoff,
+    Hover,
+    Track,
+    Land,
+}
+
+impl Mode {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Mode::Landed => "landed",
+            Mode::Takeoff => "takeoff",
+            Mode::Hover => "hover",
+            Mode::Track => "track",
+            Mode::Land => "land",
+        }
+    }
+}
+
+enum Estimator {
+    Truth(Option<VehicleState>),
+    Mocap(MocapEstimator),
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum OnboardError {
+    #[error("controller: {0}")]
+    Control(#[from] ControlError),
+}
+
+/// What one tick produced.
+#[derive(Debug, Clone)]
+pub struct TickOutput {
+    pub command: ActuatorCommand,
+    pub telemetry: Telemetry,
+    /// The public state (CONTRACT key), when an estimate exists.
+    pub state: Option<AgentState>,
+}
+
+pub struct Onboard {
+    id: u32,
+    params: MultirotorParams,
+    start: Vector3<f64>,
+    start_yaw: f64,
+    estimator: Estimator,
+    controller: Se3Controller,
+    gains: Se3Gains,
+    queue: Vec<(f64, CommandKind)>,
+    reference: Reference,
+    mode: Mode,
+    last_estimate: Option<VehicleState>,
+    p_var: Vector3<f64>,
+    rejected_commands: u64,
+}
+
+/// A queued mission step as an operator command for this agent, with
+/// relative positions resolved against its start position.
+pub fn mission_commands(scenario: &Scenario, entry: &VehicleEntry) -> Vec<(f64, CommandKind)> {
+    let start = Vector3::from(entry.p);
+    let abs = |p: [f64; 3], relative: bool| -> [f64; 3] {
+        if relative {
+            (start + Vector3::from(p)).into()
+        } else {
+            p
+        }
+    };
+    let mut out: Vec<(f64, CommandKind)> = scenario
+        .mission
+        .iter()
+        .filter(|m| m.agents.includes(entry.id))
+        .map(|m| {
+            let cmd = match &m.action {
+                MissionAction::Takeoff {
+                    height_m,
+                    duration_s,
+                } => CommandKind::Takeoff {
+                    height_m: *height_m,
+                    duration_s: *duration_s,
+                },
+                MissionAction::Land { duration_s } => CommandKind::Land {
+                    duration_s: *duration_s,
+                },
+                MissionAction::Hover => CommandKind::Hover,
+                MissionAction::GoTo {
+                    p,
+                    yaw,
+                    duration_s,
+                    relative,
+                } => CommandKind::GoTo {
+                    p: abs(*p, *relative),
+                    yaw: *yaw,
+                    duration_s: *duration_s,
+                },
+                MissionAction::Circle {
+                    center_m,
+                    radius_m,
+                    period_s,
+                    laps,
+                    ramp_s,
+                    relative,
+                } => CommandKind::Circle {
+                    center: abs(*center_m, *relative),
+                    radius_m: *radius_m,
+                    period_s: *period_s,
+                    laps: *laps,
+                    ramp_s: *ramp_s,
+                },
+                MissionAction::FigureEight {
+                    center_m,
+                    size_m,
+                    period_s,
+                    laps,
+                    ramp_s,
+                    relative,
+                } => CommandKind::FigureEight {
+                    center: abs(*center_m, *relative),
+                    size_m: *size_m,
+                    period_s: *period_s,
+                    laps: *laps,
+                    ramp_s: *ramp_s,
+                },
+            };
+            (m.at_s, cmd)
+        })
+        .collect();
+    out.sort_by(|a, b| a.0.total_cmp(&b.0));
+    out
+}
+
+/// Reject commands with non-finite or out-of-range numbers.
+pub fn validate_command(cmd: &CommandKind) -> Result<(), String> {
+    let finite = |xs: &[f64]| xs.iter().all(|x| x.is_finite());
+    let positive = |name: &str, x: f64| {
+        if x.is_finite() && x > 0.0 {
+            Ok(())
+        } else {
+            Err(format!("{name} must be > 0, got {x}"))
+        }
+    };
+    match cmd {
+        CommandKind::Takeoff {
+            height_m,
+            duration_s,
+        } => {
+            positive("height_m", *height_m)?;
+            positive("duration_s", *duration_s)
+        }
+        CommandKind::Land { duration_s } => positive("duration_s", *duration_s),
+        CommandKind::Hover => Ok(()),
+        CommandKind::GoTo { p, yaw, duration_s } => {
+            if !finite(p) || !yaw.is_finite() {
+                return Err("go_to: p and yaw must be finite".into());
+            }
+            positive("duration_s", *duration_s)
+        }
+        CommandKind::FollowTrajectory { trajectory } => {
+            trajectory.validate().map_err(|e| e.to_string())
+        }
+        CommandKind::Circle {
+            center,
+            radius_m,
+            period_s,
+            laps,
+            ramp_s,
+        } => {
+            if !finite(center) {
+                return Err("circle: center must be finite".into());
+            }
+            positive("radius_m", *radius_m)?;
+            positive("period_s", *period_s)?;
+            positive("laps", *laps)?;
+            positive("ramp_s", *ramp_s)
+        }
+        CommandKind::FigureEight {
+            center,
+            size_m,
+            period_s,
+            laps,
+            ramp_s,
+        } => {
+            if !finite(center) || !finite(size_m) {
+                return Err("figure_eight: center and size_m must be finite".into());
+            }
+            positive("period_s", *period_s)?;
+            positive("laps", *laps)?;
+            positive("ramp_s", *ramp_s)
+        }
+    }
+}
+
+impl Onboard {
+    pub fn new(scenario: &Scenario, entry: &VehicleEntry, params: MultirotorParams) -> Result<Self, OnboardError> {
+        let gains = Se3Gains::default();
+        let controller = Se3Controller::new(&params, gains)?;
+        let estimator = match entry.estimator {
+            EstimatorKind::Truth => Estimator::Truth(None),
+            EstimatorKind::Mocap => Estimator::Mocap(MocapEstimator::new(&scenario.sensors)),
+        };
+        Ok(Self {
+            id: entry.id,
+            params,
+            start: Vector3::from(entry.p),
+            start_yaw: entry.yaw,
+            estimator,
+            controller,
+            gains,
+            queue: mission_commands(scenario, entry),
+            reference: Reference::Idle,
+            mode: Mode::Landed,
+            last_estimate: None,
+            p_var: Vector3::zeros(),
+            rejected_commands: 0,
+        })
+    }
+
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    pub fn rejected_commands(&self) -> u64 {
+        self.rejected_commands
+    }
+
+    /// Queue an operator command (`at_t` in simulation time; `None` = next tick).
+    pub fn command(&mut self, at_t: Option<f64>, cmd: CommandKind) -> Result<(), String> {
+        if let Err(e) = validate_command(&cmd) {
+            self.rejected_commands += 1;
+            return Err(e);
+        }
+        let at = at_t.unwrap_or(f64::NEG_INFINITY);
+        let pos = self.queue.partition_point(|(t, _)| *t <= at);
+        self.queue.insert(pos, (at, cmd));
+        Ok(())
+    }
+
+    fn update_estimate(&mut self, frame: &SensorFrame) {
+        match &mut self.estimator {
+            Estimator::Truth(last) => {
+                if let Some(tr) = &frame.truth {
+                    if let Some(q) = so3::quat_from_wxyz(tr.q_wxyz) {
+                        *last = Some(VehicleState {
+                            p: tr.p.into(),
+                            v: tr.v.into(),
+                            q,
+                            w: tr.w.into(),
+                        });
+                    }
+                }
+                self.last_estimate = *last;
+                self.p_var = Vector3::zeros();
+            }
+            Estimator::Mocap(est) => {
+                // merge IMU and mocap samples in time order
+                let (mut i, mut m) = (0, 0);
+                while i < frame.imu.len() || m < frame.mocap.len() {
+                    let take_mocap = m < frame.mocap.len()
+                        && (i >= frame.imu.len() || frame.mocap[m].t <= frame.imu[i].t);
+                    if take_mocap {
+                        est.mocap(&frame.mocap[m]);
+                        m += 1;
+                    } else {
+                        est.imu(&frame.imu[i]);
+                        i += 1;
+                    }
+                }
+                if let Some(e) = est.estimate() {
+                    self.last_estimate = Some(VehicleState {
+                        p: e.p,
+                        v: e.v,
+                        q: e.q,
+                        w: e.w,
+                    });
+                    self.p_var = e.p_var;
+                }
+            }
+        }
+    }
+
+    /// Apply every queued command due at `t`.
+    fn run_queue(&mut self, t: f64) {
+        while self.queue.first().is_some_and(|(at, _)| *at <= t + 1e-9) {
+            let (_, cmd) = self.queue.remove(0);
+            self.apply(cmd, t);
+        }
+    }
+
+    fn here(&self) -> (Vector3<f64>, f64) {
+        match &self.last_estimate {
+            Some(e) => (e.p, so3::yaw_of(&e.q)),
+            None => (self.start, self.start_yaw),
+        }
+    }
+
+    /// Where the vehicle is asked to be now: the current reference point, or
+    /// the estimate when there is none.
+    fn anchor(&self, t: f64) -> (Vector3<f64>, f64) {
+        match self.reference.eval(t) {
+            Some(f) => (f.p, f.yaw),
+            None => self.here(),
+        }
+    }
+
+    fn apply(&mut self, cmd: CommandKind, t: f64) {
+        let airborne = self.mode != Mode::Landed;
+        let (p0, yaw0) = self.anchor(t);
+        match cmd {
+            CommandKind::Takeoff {
+                height_m,
+                duration_s,
+            } => {
+                if airborne {
+                    tracing::warn!(id = self.id, "takeoff ignored: already airborne");
+                    return;
+                }
+                let (p, yaw) = self.here();
+                let target = p + Vector3::new(0.0, 0.0, height_m);
+                self.reference = Reference::Trajectory(Trajectory::line(t, p, target, yaw, duration_s));
+                // the rotors are stopped on the ground: restart the motor model from rest
+                self.controller.motor_lag().reset([0.0; 4]);
+                self.mode = Mode::Takeoff;
+            }
+            CommandKind::Land { duration_s } => {
+                if !airborne {
+                    return;
+                }
+                let target = Vector3::new(p0.x, p0.y, -LAND_TARGET_BELOW_GROUND_M);
+                self.reference = Reference::Trajectory(Trajectory::line(t, p0, target, yaw0, duration_s));
+                self.mode = Mode::Land;
+            }
+            _ if !airborne => {
+                self.rejected_commands += 1;
+                tracing::warn!(id = self.id, "command ignored while landed (take off first)");
+            }
+            CommandKind::Hover => {
+                self.reference = Reference::Hold(FlatOutputs::hold(p0, yaw0));
+                self.mode = Mode::Hover;
+            }
+            CommandKind::GoTo { p, yaw, duration_s } => {
+                self.reference = Reference::Trajectory(Trajectory::line(t, p0, p.into(), yaw, duration_s));
+                self.mode = Mode::Track;
+            }
+            CommandKind::FollowTrajectory { trajectory } => {
+                self.reference = Reference::Trajectory(trajectory);
+                self.mode = Mode::Track;
+            }
+            CommandKind::Circle {
+                center,
+                radius_m,
+                period_s,
+                laps,
+                ramp_s,
+            } => {
+                self.reference =
+                    Reference::Periodic(Periodic::circle(t, center.into(), radius_m, period_s, laps, ramp_s));
+                self.mode = Mode::Track;
+            }
+            CommandKind::FigureEight {
+                center,
+                size_m,
+                period_s,
+                laps,
+                ramp_s,
+            } => {
+                self.reference = Reference::Periodic(Periodic::figure_eight(
+                    t,
+                    center.into(),
+                    size_m,
+                    period_s,
+                    laps,
+                    ramp_s,
+                ));
+                self.mode = Mode::Track;
+            }
+        }
+    }
+
+    /// Finished moving references become holds; a finished landing stops the rotors.
+    fn advance_mode(&mut self, t: f64) {
+        if let Some(t_end) = self.reference.t_end() {
+            if t >= t_end {
+                match self.mode {
+                    Mode::Takeoff | Mode::Track => {
+                        if let Some(f) = self.reference.eval(t_end) {
+                            self.reference = Reference::Hold(FlatOutputs::hold(f.p, f.yaw));
+                        }
+                        self.mode = Mode::Hover;
+                    }
+                    Mode::Land => {
+                        let low = self
+                            .last_estimate
+                            .map(|e| e.p.z < LANDED_HEIGHT_M)
+                            .unwrap_or(true);
+                        if low {
+                            self.reference = Reference::Idle;
+                            self.mode = Mode::Landed;
+                        }
+                    }
+                    _ => {}
+                }
+            }
+        }
+    }
+
+    /// One control tick.
+    pub fn step(&mut self, frame: &SensorFrame) -> TickOutput {
+        let t = frame.t;
+        self.update_estimate(frame);
+        self.run_queue(t);
+        self.advance_mode(t);
+        let reference = self.reference.eval(t);
+        let speeds = match (&self.last_estimate, &reference) {
+            (Some(est), Some(r)) if est.is_finite() => self.controller.update(est, r, frame.dt).rotor_speeds,
+            _ => [0.0; 4],
+        };
+        let est = self.last_estimate;
+        let p_est = est.map(|e| e.p).unwrap_or(self.start);
+        let telemetry = Telemetry {
+            p_est: p_est.into(),
+            p_var: self.p_var.into(),
+            p_ref: reference.map(|r| r.p.into()),
+            mode: self.mode.as_str().to_string(),
+        };
+        let state = est.map(|e| AgentState {
+            schema: SCHEMA_VERSION,
+            t,
+            id: self.id,
+            p: e.p.into(),
+            v: e.v.into(),
+            q_wxyz: so3::quat_to_wxyz(&e.q),
+            w: e.w.into(),
+            mode: self.mode.as_str().to_string(),
+            p_var: self.p_var.into(),
+            kind: "multirotor".to_string(),
+        });
+        TickOutput {
+            command: ActuatorCommand::Rotors {
+                speeds_rad_s: speeds,
+            },
+            telemetry,
+            state,
+        }
+    }
+
+    pub fn params(&self) -> &MultirotorParams {
+        &self.params
+    }
+
+    pub fn gains(&self) -> &Se3Gains {
+        &self.gains
+    }
+}

@@ -1,0 +1,319 @@
+//! `swarm demo` / `swarm up`: host the router, spawn the plant, the
+//! coordinator and one agent process per vehicle, watch them, and collect
+//! the run summary.
+
+use crate::binaries;
+use crate::children::{self, Fleet};
+use crate::summary::{agent_table, Summary};
+use anyhow::{anyhow, bail, Context, Result};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+use swarm_core::scenario::Scenario;
+use swarm_net::NetArgs;
+use swarm_proto::plant::{Clock, PlantReport};
+use tokio::io::AsyncReadExt;
+
+/// Default endpoint on which the launcher's router listens (CONTRACT.md).
+pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
+
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    pub net: NetArgs,
+    pub scenario: PathBuf,
+    /// Keep only the first N vehicles of the scenario.
+    pub agents: Option<usize>,
+    /// `max` or a wall-clock pacing factor (`1.0` = real time).
+    pub rate: String,
+    /// Parent of the run folder (`runs/` by default).
+    pub out_root: PathBuf,
+    pub no_build: bool,
+    pub no_coordinator: bool,
+    pub no_plot: bool,
+    /// Print progress lines to stderr.
+    pub progress: bool,
+}
+
+/// A finished run.
+pub struct RunResult {
+    pub summary: Summary,
+    pub report: PlantReport,
+    pub run_dir: PathBuf,
+}
+
+/// `YYYYMMDD-HHMMSS` in UTC (Howard Hinnant's civil-from-days).
+fn timestamp() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs() as i64)
+        .unwrap_or(0);
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}",
+        rem / 3600,
+        (rem / 60) % 60,
+        rem % 60
+    )
+}
+
+fn make_run_dir(root: &Path, name: &str) -> Result<PathBuf> {
+    let base = root.join(format!("{}-{name}", timestamp()));
+    let mut dir = base.clone();
+    let mut k = 1;
+    while dir.exists() {
+        dir = PathBuf::from(format!("{}-{k}", base.display()));
+        k += 1;
+    }
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    Ok(dir)
+}
+
+/// The endpoint children connect to for a router listening on `listen`.
+fn connect_endpoint_for(listen: &str) -> String {
+    listen.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]")
+}
+
+pub async fn run(opts: RunOptions) -> Result<RunResult> {
+    let mut scenario = Scenario::load(&opts.scenario)?;
+    if let Some(n) = opts.agents {
+        if n == 0 {
+            bail!("--agents must be at least 1");
+        }
+        if n > scenario.vehicles.len() {
+            bail!(
+                "--agents {n}: scenario {} has only {} vehicles",
+                opts.scenario.display(),
+                scenario.vehicles.len()
+            );
+        }
+        scenario.truncate_vehicles(n);
+    }
+    let run_dir = make_run_dir(&opts.out_root, &scenario.name)?;
+    // Children read this effective copy, so every process sees the same scenario.
+    let scenario_copy = run_dir.join("scenario.toml");
+    std::fs::write(
+        &scenario_copy,
+        toml::to_string_pretty(&scenario).context("serialising the scenario")?,
+    )?;
+
+    binaries::ensure_built(opts.no_build)?;
+    let plant_bin = binaries::locate("swarm-plant")?;
+    let agent_bin = binaries::locate("swarm-agent")?;
+    let coord_bin = binaries::locate("swarm-coordinator")?;
+
+    // Topology: our own router unless the user points us at one elsewhere.
+    let mut net = opts.net.clone();
+    let keys = net.keys()?;
+    let host_router = !(net.listen.is_empty() && !net.connect.is_empty());
+    if host_router && net.listen.is_empty() {
+        net.listen.push(DEFAULT_LISTEN.to_string());
+    }
+    let child_endpoint = if host_router {
+        connect_endpoint_for(&net.listen[0])
+    } else {
+        net.connect[0].clone()
+    };
+    let session = net.open("swarm").await?;
+    if host_router {
+        eprintln!("router listening on {}", net.listen.join(", "));
+    } else {
+        eprintln!("using the router at {child_endpoint}");
+    }
+    eprintln!("run folder {}", run_dir.display());
+
+    let base = NetArgs::child_args(&net.ns, &child_endpoint);
+    let scen = scenario_copy.display().to_string();
+    let mut fleet = Fleet::default();
+
+    let clock = std::sync::Arc::new(std::sync::Mutex::new(None::<Clock>));
+    let clock_sub = {
+        let clock = clock.clone();
+        session
+            .declare_subscriber(keys.plant_clock())
+            .callback(move |s| {
+                if let Ok(c) = swarm_proto::decode::<Clock>(&s.payload().to_bytes()) {
+                    if let Ok(mut g) = clock.lock() {
+                        *g = Some(c);
+                    }
+                }
+            })
+            .await
+            .map_err(|e| anyhow!("subscribing to the plant clock: {e}"))?
+    };
+
+    let mut plant_args = vec!["run".to_string(), "--scenario".into(), scen.clone()];
+    plant_args.extend(["--rate".into(), opts.rate.clone()]);
+    plant_args.extend(["--out".into(), run_dir.display().to_string()]);
+    plant_args.extend(base.iter().cloned());
+    let mut plant = children::spawn("plant", &plant_bin, &plant_args, &run_dir.join("plant.log"), true)?;
+    let mut plant_stdout = plant
+        .child
+        .stdout
+        .take()
+        .ok_or_else(|| anyhow!("plant stdout not captured"))?;
+    let stdout_task = tokio::spawn(async move {
+        let mut s = String::new();
+        let _ = plant_stdout.read_to_string(&mut s).await;
+        s
+    });
+    fleet.push(plant);
+    if !opts.no_coordinator {
+        fleet.push(children::spawn(
+            "coordinator",
+            &coord_bin,
+            &base,
+            &run_dir.join("coordinator.log"),
+            false,
+        )?);
+    }
+    for v in &scenario.vehicles {
+        let mut args = vec![
+            "--id".to_string(),
+            v.id.to_string(),
+            "--scenario".into(),
+            scen.clone(),
+        ];
+        args.extend(base.iter().cloned());
+        fleet.push(children::spawn(
+            &format!("agent-{}", v.id),
+            &agent_bin,
+            &args,
+            &run_dir.join(format!("agent-{}.log", v.id)),
+            false,
+        )?);
+    }
+    eprintln!(
+        "spawned plant, {}{} agents ({} s of simulation, rate {})",
+        if opts.no_coordinator { "" } else { "coordinator, " },
+        scenario.vehicles.len(),
+        scenario.duration_s,
+        opts.rate
+    );
+
+    let started = Instant::now();
+    let mut last_progress = Instant::now();
+    let failure: Option<String> = loop {
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => break Some("interrupted (Ctrl-C)".into()),
+            _ = tokio::time::sleep(Duration::from_millis(50)) => {}
+        }
+        let exited = fleet.reap();
+        let mut fail = None;
+        let mut plant_done = false;
+        for i in exited {
+            let p = &fleet.procs[i];
+            let st = p.status.expect("reaped");
+            if p.name == "plant" {
+                plant_done = true;
+                if !st.success() {
+                    fail = Some(format!("plant failed ({})", children::describe(&st)));
+                }
+            } else if !st.success() || !fleet.procs[0].status.is_some() {
+                fail = Some(format!(
+                    "{} exited early ({})\n  last log lines of {}:\n    {}",
+                    p.name,
+                    children::describe(&st),
+                    p.log.display(),
+                    p.last_log_lines(12).join("\n    ")
+                ));
+            }
+        }
+        if fail.is_some() {
+            break fail;
+        }
+        if plant_done {
+            break None;
+        }
+        if opts.progress && last_progress.elapsed() > Duration::from_secs(2) {
+            last_progress = Instant::now();
+            if let Some(c) = clock.lock().ok().and_then(|g| g.clone()) {
+                let wall = started.elapsed().as_secs_f64();
+                eprintln!(
+                    "  t = {:6.2} / {:.1} s   agents {:3}   realtime factor {:.2}",
+                    c.t,
+                    scenario.duration_s,
+                    c.agents.len(),
+                    c.t / wall.max(1e-9)
+                );
+            } else {
+                eprintln!("  waiting for the plant to start ({:.0} s)", started.elapsed().as_secs_f64());
+            }
+        }
+    };
+    let wall_time_s = started.elapsed().as_secs_f64();
+
+    if let Some(msg) = failure {
+        fleet.shutdown(Duration::from_secs(3)).await;
+        let plant = &fleet.procs[0];
+        let tail = plant.last_log_lines(8).join("\n    ");
+        drop(clock_sub);
+        let _ = session.close().await;
+        bail!(
+            "run failed: {msg}\n  last plant log lines:\n    {tail}\n  logs in {}",
+            run_dir.display()
+        );
+    }
+
+    // The plant finished: agents leave on their own when it is gone.
+    let agents_done = fleet
+        .wait_for(|n| n.starts_with("agent-"), Duration::from_secs(10))
+        .await;
+    fleet.shutdown(Duration::from_secs(5)).await;
+    drop(clock_sub);
+    let _ = session.close().await;
+
+    let stdout = stdout_task.await.unwrap_or_default();
+    let last = stdout
+        .lines()
+        .rev()
+        .find(|l| l.trim_start().starts_with('{'))
+        .ok_or_else(|| anyhow!("the plant printed no report (see {})", run_dir.join("plant.log").display()))?;
+    let report: PlantReport = serde_json::from_str(last).context("parsing the plant's report")?;
+
+    let mut summary = Summary::from_report(
+        &scenario.name,
+        &report,
+        wall_time_s,
+        &run_dir.display().to_string(),
+    );
+    let mut ok = agents_done;
+    for p in &fleet.procs {
+        let code = p.status.and_then(|s| s.code()).unwrap_or(-1);
+        if code != 0 {
+            ok = false;
+            eprintln!(
+                "{} ended with {} — last log lines:\n    {}",
+                p.name,
+                p.status.as_ref().map(children::describe).unwrap_or_default(),
+                p.last_log_lines(8).join("\n    ")
+            );
+        }
+        summary.exit_codes.push((p.name.clone(), code));
+    }
+    summary.ok = ok;
+    std::fs::write(
+        run_dir.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?,
+    )?;
+    std::fs::write(run_dir.join("agents.txt"), agent_table(&report))?;
+    if !opts.no_plot {
+        let telemetry = run_dir.join("telemetry.csv");
+        match crate::plot::plot_paths(&telemetry, &run_dir.join("paths.png"), &scenario.name) {
+            Ok(()) => {}
+            Err(e) => eprintln!("plot skipped: {e:#}"),
+        }
+    }
+    Ok(RunResult {
+        summary,
+        report,
+        run_dir,
+    })
+}

@@ -1,0 +1,183 @@
+//! The one place where Zenoh sessions are configured and opened.
+//!
+//! Every binary takes the CONTRACT's flags (`--ns`, `--connect`, `--listen`,
+//! `--config`) through [`NetArgs`]. Topology (see `docs/ARCHITECTURE.md` and
+//! `../shared/ZENOH-NOTES.md`): one router — the launcher, or a
+//! `swarm-coordinator --listen E` — and every other process a client of it.
+//! Multicast scouting is always off unless the user's `--config` turns it
+//! on; listeners bind only what `--listen` names; the endpoints are logged at
+//! start-up.
+
+use anyhow::{bail, Context, Result};
+use std::path::PathBuf;
+use std::time::Duration;
+use swarm_proto::Keys;
+use zenoh::Session;
+
+/// Endpoint used when a process is given neither `--connect` nor `--listen`.
+pub const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
+
+/// The CONTRACT's network flags, shared by every binary.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct NetArgs {
+    /// Namespace: every key lives under `swarm/{ns}/`.
+    #[arg(long, default_value = "default")]
+    pub ns: String,
+    /// Zenoh endpoint to connect to (repeatable), e.g. tcp/127.0.0.1:7447.
+    #[arg(long)]
+    pub connect: Vec<String>,
+    /// Zenoh endpoint to listen on (repeatable); makes this process a router.
+    #[arg(long)]
+    pub listen: Vec<String>,
+    /// A Zenoh JSON5 configuration file (flags override its endpoints).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+/// The Zenoh mode a process runs in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    Client,
+    Router,
+}
+
+impl NetArgs {
+    pub fn keys(&self) -> Result<Keys> {
+        Keys::new(&self.ns).with_context(|| format!("--ns {}", self.ns))
+    }
+
+    /// The mode these flags ask for: a router when listening, else a client.
+    pub fn mode(&self) -> Mode {
+        if self.listen.is_empty() {
+            Mode::Client
+        } else {
+            Mode::Router
+        }
+    }
+
+    /// Flags for a child process that should connect to `endpoint`.
+    pub fn child_args(ns: &str, endpoint: &str) -> Vec<String> {
+        vec![
+            "--ns".into(),
+            ns.into(),
+            "--connect".into(),
+            endpoint.into(),
+        ]
+    }
+
+    /// Build the Zenoh configuration for these flags.
+    pub fn zenoh_config(&self) -> Result<zenoh::Config> {
+        let mut config = match &self.config {
+            Some(path) => zenoh::Config::from_file(path)
+                .map_err(|e| anyhow::anyhow!("--config {}: {e}", path.display()))?,
+            None => zenoh::Config::default(),
+        };
+        let set = |c: &mut zenoh::Config, key: &str, value: String| -> Result<()> {
+            c.insert_json5(key, &value)
+                .map_err(|e| anyhow::anyhow!("zenoh config {key} = {value}: {e}"))
+        };
+        let mode = self.mode();
+        let user_config = self.config.is_some();
+        if !user_config {
+            set(&mut config, "scouting/multicast/enabled", "false".into())?;
+            set(&mut config, "scouting/delay", "0".into())?;
+        }
+        match mode {
+            Mode::Router => {
+                set(&mut config, "mode", "\"router\"".into())?;
+                set(&mut config, "listen/endpoints", json_list(&self.listen))?;
+                if !self.connect.is_empty() {
+                    set(&mut config, "connect/endpoints", json_list(&self.connect))?;
+                }
+            }
+            Mode::Client => {
+                if !user_config {
+                    set(&mut config, "mode", "\"client\"".into())?;
+                    // No listener of our own: a client needs none.
+                    set(&mut config, "listen/endpoints", "[]".into())?;
+                }
+                let connect = if self.connect.is_empty() && !user_config {
+                    vec![DEFAULT_ENDPOINT.to_string()]
+                } else {
+                    self.connect.clone()
+                };
+                if !connect.is_empty() {
+                    set(&mut config, "connect/endpoints", json_list(&connect))?;
+                }
+                // Wait up to 10 s for the router at start-up, then fail loudly.
+                set(&mut config, "connect/timeout_ms", "10000".into())?;
+            }
+        }
+        Ok(config)
+    }
+
+    /// Open the session, logging the mode and endpoints.
+    pub async fn open(&self, who: &str) -> Result<Session> {
+        for e in self.listen.iter().chain(self.connect.iter()) {
+            if e.parse::<zenoh::config::EndPoint>().is_err() {
+                bail!("invalid Zenoh endpoint '{e}' (expected e.g. tcp/127.0.0.1:7447)");
+            }
+        }
+        let config = self.zenoh_config()?;
+        let mode = self.mode();
+        let session = tokio::time::timeout(Duration::from_secs(15), zenoh::open(config))
+            .await
+            .map_err(|_| anyhow::anyhow!("{who}: timed out opening the Zenoh session"))?
+            .map_err(|e| {
+                anyhow::anyhow!(
+                    "{who}: cannot open Zenoh session ({mode:?}, connect {:?}, listen {:?}): {e}",
+                    self.connect,
+                    self.listen
+                )
+            })?;
+        tracing::info!(
+            who,
+            ?mode,
+            connect = ?self.connect,
+            listen = ?self.listen,
+            zid = %session.zid(),
+            ns = %self.ns,
+            "zenoh session open"
+        );
+        Ok(session)
+    }
+}
+
+fn json_list(items: &[String]) -> String {
+    let quoted: Vec<String> = items.iter().map(|s| format!("{s:?}")).collect();
+    format!("[{}]", quoted.join(","))
+}
+
+/// Logs to stderr through tracing, `RUST_LOG` respected (default `info`).
+pub fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
+    use std::io::IsTerminal;
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_ansi(std::io::stderr().is_terminal())
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mode_follows_flags() {
+        let mut a = NetArgs {
+            ns: "t".into(),
+            ..Default::default()
+        };
+        assert_eq!(a.mode(), Mode::Client);
+        let c = a.zenoh_config().unwrap();
+        assert!(c.get_json("connect/endpoints").unwrap().contains("7447"));
+        assert_eq!(c.get_json("scouting/multicast/enabled").unwrap(), "false");
+        a.listen.push("tcp/127.0.0.1:7999".into());
+        assert_eq!(a.mode(), Mode::Router);
+        let c = a.zenoh_config().unwrap();
+        assert!(c.get_json("listen/endpoints").unwrap().contains("7999"));
+    }
+}

@@ -1,0 +1,181 @@
+//! End-to-end tests of the backbone: real `swarm`, `swarm-plant`,
+//! `swarm-agent` and `swarm-coordinator` processes over a private Zenoh
+//! router on loopback.
+
+use std::process::Command;
+use std::time::{Duration, Instant};
+use swarm_tests::*;
+
+fn f(v: &serde_json::Value) -> f64 {
+    v.as_f64().unwrap_or(f64::NAN)
+}
+
+#[test]
+fn four_agents_take_off_fly_the_figure_and_land() {
+    let run = swarm_up(&shipped("demo"), "demo4", &["--agents", "4"]).unwrap();
+    let s = &run.summary;
+    assert_eq!(s["agents"], 4, "{s}");
+    assert_eq!(s["collisions"], 0, "{s}");
+    assert_eq!(s["missed_ticks"], 0, "{s}");
+    assert_eq!(s["ok"], true, "{s}");
+    for (name, code) in s["exit_codes"].as_array().unwrap().iter().map(|e| (e[0].clone(), e[1].clone())) {
+        assert_eq!(code, 0, "{name} exited {code}");
+    }
+    // the CONTRACT fields are all there
+    for k in [
+        "scenario", "agents", "sim_time_s", "wall_time_s", "realtime_factor", "collisions",
+        "min_separation_m", "est_rmse_m", "track_rmse_m", "missed_ticks",
+    ] {
+        assert!(s.get(k).is_some(), "summary lacks {k}: {s}");
+    }
+    // figure eight at 0.5 m/s peak on mocap, aero on: centimetre tracking
+    assert!(f(&s["track_rmse_m"]) < 0.02, "track RMSE {s}");
+    assert!(f(&s["est_rmse_m"]) < 0.005, "est RMSE {s}");
+    // everyone landed back near its start
+    for a in run.report["agents"].as_array().unwrap() {
+        assert_eq!(a["final_mode"], "landed", "{a}");
+        assert!(f(&a["final_p"][2]) < 0.05, "{a}");
+        assert_eq!(a["crashes"], 0, "{a}");
+    }
+    assert!(run.dir.join("summary.json").is_file());
+    assert!(run.dir.join("paths.png").is_file());
+    assert!(run.dir.join("agent-3.log").is_file());
+}
+
+#[test]
+fn hover_on_motion_capture_holds_within_5_mm() {
+    let run = swarm_up(&shipped("hover"), "hover", &["--no-coordinator"]).unwrap();
+    let tel = run.telemetry().unwrap();
+    let (rms, n) = tel.tracking_rms(|r| r.t > 5.0 && r.mode == "hover");
+    assert!(n > 100, "{n} rows");
+    assert!(rms <= 0.005, "hover RMS {rms:.4} m");
+    assert_eq!(run.summary["collisions"], 0);
+}
+
+fn circle_rms(run: &Run) -> f64 {
+    let tel = run.telemetry().unwrap();
+    // the circle command starts at 5 s; judge after its first 2 s, while tracking
+    let (rms, n) = tel.tracking_rms(|r| r.t > 7.0 && r.mode == "track");
+    assert!(n > 200, "{n} rows");
+    rms
+}
+
+#[test]
+fn circle_on_motion_capture_tracks_within_1_cm() {
+    let run = swarm_up(&shipped("circle"), "circle", &["--no-coordinator"]).unwrap();
+    let rms = circle_rms(&run);
+    eprintln!("circle, mocap, aero off: tracking RMS {:.2} mm", rms * 1e3);
+    assert!(rms <= 0.01, "circle RMS {rms:.4} m");
+}
+
+#[test]
+fn circle_on_true_state_tracks_within_5_mm() {
+    let sc = scenario_variant("circle", &[("estimator = \"mocap\"", "estimator = \"truth\"")], "circtruth").unwrap();
+    let run = swarm_up(&sc, "circtruth", &["--no-coordinator"]).unwrap();
+    let rms = circle_rms(&run);
+    eprintln!("circle, true state, aero off: tracking RMS {:.2} mm", rms * 1e3);
+    assert!(rms <= 0.005, "circle RMS {rms:.4} m");
+}
+
+#[test]
+fn lockstep_runs_are_reproducible() {
+    let sc = scenario_variant("hover", &[("duration_s = 10.0", "duration_s = 3.0")], "det").unwrap();
+    let a = swarm_up(&sc, "deta", &["--no-coordinator", "--no-plot"]).unwrap();
+    let b = swarm_up(&sc, "detb", &["--no-coordinator", "--no-plot"]).unwrap();
+    let ta = std::fs::read_to_string(a.dir.join("telemetry.csv")).unwrap();
+    let tb = std::fs::read_to_string(b.dir.join("telemetry.csv")).unwrap();
+    assert!(ta.lines().count() > 100);
+    assert_eq!(ta, tb, "same seed, same lockstep run: identical telemetry");
+}
+
+#[test]
+fn open_loop_hover_stays_put() {
+    let out = Command::new(bin("swarm-plant"))
+        .args(["open-loop", "--vehicle", "crazyflie", "--aero", "off", "--motor-lag", "off"])
+        .args(["--duration", "1.0", "--rotor-speeds", "1788.5438,1788.5438,1788.5438,1788.5438"])
+        .args(["--initial", r#"{"x":[0,0,1],"v":[0,0,0],"q_wxyz":[1,0,0,0],"w":[0,0,0],"rotor_speeds":[1788.5438,1788.5438,1788.5438,1788.5438]}"#])
+        .arg("--json")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!((f(&v["t"]) - 1.0).abs() < 1e-9);
+    // exact hover speed is sqrt(m g / 4 k_eta) = 1788.5438...; 1e-4 rad/s off gives < 1e-5 m
+    assert!((f(&v["x"][2]) - 1.0).abs() < 1e-5, "{v}");
+    assert!(f(&v["x"][0]).abs() < 1e-9 && f(&v["x"][1]).abs() < 1e-9, "{v}");
+}
+
+/// Fake binaries: the real plant and coordinator, a scripted agent.
+fn bin_dir_with_fake_agent(tag: &str, script: &str) -> std::path::PathBuf {
+    use std::os::unix::fs::PermissionsExt;
+    let d = tempdir(tag).unwrap();
+    for b in ["swarm-plant", "swarm-coordinator"] {
+        std::os::unix::fs::symlink(bin(b), d.join(b)).unwrap();
+    }
+    let agent = d.join("swarm-agent");
+    std::fs::write(&agent, format!("#!/bin/bash\n{script}\n")).unwrap();
+    std::fs::set_permissions(&agent, std::fs::Permissions::from_mode(0o755)).unwrap();
+    d
+}
+
+#[test]
+fn an_agent_that_crashes_fails_the_run_with_its_exit_status_and_log() {
+    let d = bin_dir_with_fake_agent("crash", "echo 'agent: simulated fault' >&2; exit 3");
+    let net = Net::new("crash");
+    let out = tempdir("crashout").unwrap();
+    let o = Command::new(bin("swarm"))
+        .args(["up", "--scenario"])
+        .arg(shipped("hover"))
+        .args(net.args())
+        .args(["--no-build", "--out"])
+        .arg(&out)
+        .env("SWARM_BIN_DIR", &d)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(err.contains("agent-0 exited early (exit code 3)"), "{err}");
+    assert!(err.contains("simulated fault"), "{err}");
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(processes_mentioning(&net.ns).is_empty(), "left behind: {:?}", processes_mentioning(&net.ns));
+}
+
+#[test]
+fn ctrl_c_stops_every_child_even_one_that_ignores_sigterm() {
+    // The fake agent ignores SIGTERM and sleeps: the launcher must SIGKILL it.
+    let d = bin_dir_with_fake_agent("stubborn", "trap '' TERM\nexec -a \"fake-agent $*\" sleep 600");
+    let net = Net::new("sigint");
+    let out = tempdir("sigintout").unwrap();
+    let mut child = Command::new(bin("swarm"))
+        .args(["up", "--scenario"])
+        .arg(shipped("demo"))
+        .args(["--agents", "3"])
+        .args(net.args())
+        .args(["--no-build", "--out"])
+        .arg(&out)
+        .env("SWARM_BIN_DIR", &d)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // wait for the children to be up
+    let t0 = Instant::now();
+    while processes_mentioning(&net.ns).len() < 5 && t0.elapsed() < Duration::from_secs(20) {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert!(processes_mentioning(&net.ns).len() >= 5, "children did not start");
+    unsafe {
+        libc::kill(child.id() as i32, libc::SIGINT);
+    }
+    let t1 = Instant::now();
+    let status = loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            break st;
+        }
+        assert!(t1.elapsed() < Duration::from_secs(15), "launcher did not stop");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(!status.success());
+    std::thread::sleep(Duration::from_millis(300));
+    let left = processes_mentioning(&net.ns);
+    assert!(left.is_empty(), "left behind: {left:?}");
+}
