@@ -30,6 +30,8 @@ struct Setup {
     opponent: Option<ScriptedOpponent>,
     patrol: bool,
     slip: SlipModel,
+    /// Teleport the robot at this time by (dx, dy, dθ).
+    kidnap: Option<(f64, [f64; 3])>,
 }
 
 #[derive(Debug, Default)]
@@ -53,6 +55,8 @@ struct Report {
     accepted: u64,
     rejected: u64,
     opponent_track_rms_m: f64,
+    ekf_pos_rms_last_60s_m: f64,
+    reseeds: u64,
 }
 
 /// The opponent of the tests: waits in its base, then at t = 25.5 s drives
@@ -101,6 +105,7 @@ fn run(setup: &Setup) -> Report {
     let mut odo_only: Option<Odometry> = None;
     let (mut se_p, mut se_h, mut n_err, mut se_o) = (0.0, 0.0, 0usize, 0.0);
     let (mut se_opp, mut n_opp) = (0.0, 0usize);
+    let (mut se_last, mut n_last) = (0.0, 0usize);
     let steps = (setup.duration_s / dt).round() as usize;
     for k in 0..steps {
         t += dt;
@@ -113,6 +118,16 @@ fn run(setup: &Setup) -> Report {
             center_m: c,
             radius_m: o.beacon_radius_m,
         });
+        if let Some((tk, d)) = setup.kidnap {
+            if (t - tk).abs() < 0.5 * dt {
+                let p0 = robot.pose();
+                robot.set_pose(Pose2 {
+                    x_m: p0.x_m + d[0],
+                    y_m: p0.y_m + d[1],
+                    theta_rad: wrap_pi(p0.theta_rad + d[2]),
+                });
+            }
+        }
         let before = robot.pose();
         robot.step(voltage, &arena, body, dt);
         let after = robot.pose();
@@ -168,6 +183,10 @@ fn run(setup: &Setup) -> Report {
                 o.update(ticks);
                 let e = stack.pose();
                 let ep = (e.x_m - after.x_m).hypot(e.y_m - after.y_m);
+                if t > setup.duration_s - 60.0 {
+                    se_last += ep * ep;
+                    n_last += 1;
+                }
                 se_p += ep * ep;
                 rep.ekf_pos_max_m = rep.ekf_pos_max_m.max(ep);
                 se_h += wrap_pi(e.theta_rad - after.theta_rad).powi(2);
@@ -185,6 +204,8 @@ fn run(setup: &Setup) -> Report {
     rep.ekf_pos_rms_m = (se_p / n).sqrt();
     rep.ekf_heading_rms_rad = (se_h / n).sqrt();
     rep.odo_pos_rms_m = (se_o / n).sqrt();
+    rep.ekf_pos_rms_last_60s_m = (se_last / n_last.max(1) as f64).sqrt();
+    rep.reseeds = stack.stats.total_reseeds;
     rep.opponent_track_rms_m = (se_opp / n_opp.max(1) as f64).sqrt();
     let fin = robot.pose();
     if let Some(o) = &odo_only {
@@ -236,6 +257,7 @@ fn localisation_over_a_three_minute_match_with_slip() {
         opponent: Some(opponent_script()),
         patrol: true,
         slip: SlipModel::default(),
+        kidnap: None,
     });
     let (lo, hi) = chi2_3_bounds_95();
     let inside =
@@ -292,6 +314,7 @@ fn full_match_scores_avoids_the_opponent_and_ends_in_base() {
         opponent: Some(opponent_script()),
         patrol: false,
         slip: SlipModel::default(),
+        kidnap: None,
     });
     eprintln!(
         "MATCH 100 s: score {} | contacts {:?} | min gap to opponent {:.3} m | avoidances {} | final {:?} in base {} | opponent track RMS {:.3} m | EKF pos RMS {:.4} m\n{:?}",
@@ -321,6 +344,7 @@ fn seed_sweep() {
             opponent: Some(opponent_script()),
             patrol: true,
             slip: SlipModel::default(),
+            kidnap: None,
         });
         let (lo, hi) = chi2_3_bounds_95();
         let inside = loc.nees.iter().filter(|e| **e >= lo && **e <= hi).count() as f64
@@ -332,6 +356,7 @@ fn seed_sweep() {
             opponent: Some(opponent_script()),
             patrol: false,
             slip: SlipModel::default(),
+            kidnap: None,
         });
         eprintln!(
             "SEED {seed}: loc pos {:.4} m head {:.3}° odo {:.3} m NEES {:.2} {:.1}% | match score {} opp contacts {} gap {:.3} avoid {} in base {}",
@@ -347,4 +372,30 @@ fn seed_sweep() {
             m.in_base
         );
     }
+}
+
+#[test]
+fn kidnapped_robot_relocalises_with_total() {
+    // While it deposits in the base (t ≈ 24 s) the robot is picked up and put
+    // down 12 cm and 25° away: every bearing then fails the gate, and after
+    // 0.5 s the stack re-seeds the EKF from a ToTal fix.
+    let rep = run(&Setup {
+        seed: 3,
+        duration_s: 100.0,
+        opponent: Some(opponent_script()),
+        patrol: false,
+        slip: SlipModel::default(),
+        kidnap: Some((24.2, [0.1, -0.07, 25f64.to_radians()])),
+    });
+    eprintln!(
+        "KIDNAP: ToTal re-seeds {} | EKF pos RMS over the last 60 s {:.4} m | score {} | opponent contacts {} | in base {}",
+        rep.reseeds, rep.ekf_pos_rms_last_60s_m, rep.score, rep.contacts.opponent, rep.in_base
+    );
+    assert!(rep.reseeds >= 1, "never re-seeded");
+    assert!(
+        rep.ekf_pos_rms_last_60s_m < 0.01,
+        "{}",
+        rep.ekf_pos_rms_last_60s_m
+    );
+    assert_eq!(rep.contacts.opponent, 0);
 }

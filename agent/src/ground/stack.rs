@@ -13,9 +13,10 @@
 //! no beacon, handed to the opponent tracker → strategy FSM (wheel speed
 //! references) → wheel PI (voltages). Before calibration has finished the
 //! odometry alone is the estimate (the EKF starts from the calibrated pose).
-//! When the EKF rejects every bearing for a while (lost), the last three
-//! sightings are triangulated with ToTal and, if `1/|D|` says the fix is
-//! reliable, the EKF is re-seeded from it.
+//! When the EKF has accepted no bearing for `lost_after_s` (lost, or
+//! kidnapped), the last revolution's sightings are triangulated with ToTal
+//! and, if `1/|D|` says the fix is reliable and the beacon widths agree, the
+//! EKF is re-seeded from it.
 
 use nalgebra::{Matrix3, Vector3};
 use swarm_core::diff_drive::DiffDriveParams;
@@ -27,7 +28,7 @@ use super::navigation::NavConfig;
 use super::odometry::Odometry;
 use super::opponent::{OpponentConfig, OpponentTracker};
 use super::strategy::{Mode, Strategy, StrategyConfig, StrategyInput};
-use super::total::{associate, predicted_bearing, total, EdgePairer, Sighting};
+use super::total::{predicted_bearing, total, EdgePairer, Sighting};
 use super::wheel_pi::{TickSpeed, WheelPi, WheelPiGains};
 use super::{Pose, TowerEdge};
 
@@ -49,6 +50,8 @@ pub struct GroundStackConfig {
     /// Reject ToTal fixes with `1/|D|` above this, m⁻² (the median over the
     /// table is 0.03 m⁻², see `tests/ground_total.rs`).
     pub total_max_inv_abs_d: f64,
+    /// No bearing accepted for this long: lost, try a ToTal re-seed, s.
+    pub lost_after_s: f64,
 }
 
 impl GroundStackConfig {
@@ -73,6 +76,7 @@ impl GroundStackConfig {
             wheel_pi,
             calibrated_sigma: [0.003, 0.003, 0.3f64.to_radians()],
             total_max_inv_abs_d: 0.3,
+            lost_after_s: 0.5,
             params,
             field,
             initial_guess,
@@ -125,8 +129,10 @@ pub struct GroundStack {
     pairer: EdgePairer,
     pub opponent: OpponentTracker,
     pub strategy: Strategy,
-    recent: Vec<Sighting>,
-    rejected_run: u32,
+    /// Sightings of the last revolution, with their time.
+    recent: Vec<(f64, Sighting)>,
+    last_accept_s: f64,
+    time_s: f64,
     pub stats: StackStats,
 }
 
@@ -166,7 +172,8 @@ impl GroundStack {
             opponent: OpponentTracker::new(config.opponent),
             strategy,
             recent: Vec::new(),
-            rejected_run: 0,
+            last_accept_s: 0.0,
+            time_s: 0.0,
             stats: StackStats::default(),
             config,
         }
@@ -204,6 +211,7 @@ impl GroundStack {
             self.ekf.predict(inc);
         }
         self.opponent.predict(frame.time_s);
+        self.time_s = frame.time_s;
         for e in frame.tower_edges {
             if let Some(s) = self.pairer.push(*e) {
                 self.handle_sighting(s);
@@ -228,6 +236,7 @@ impl GroundStack {
                 Matrix3::from_diagonal(&Vector3::new(s[0] * s[0], s[1] * s[1], s[2] * s[2])),
             );
             self.localised = true;
+            self.last_accept_s = frame.time_s;
         }
         let stop = out.mode == Mode::End;
         let mut voltage_v = [0.0; 2];
@@ -276,7 +285,9 @@ impl GroundStack {
                     let u = self.ekf.update_bearing(f.beacons_m[i], s.bearing_rad);
                     if u.accepted {
                         self.stats.bearings_accepted += 1;
-                        self.rejected_run = 0;
+                        self.last_accept_s = self.time_s;
+                    } else {
+                        self.stats.bearings_rejected += 1;
                     }
                 }
             }
@@ -292,31 +303,65 @@ impl GroundStack {
                     self.opponent.update(pose, &s);
                 } else if self.localised {
                     self.stats.bearings_rejected += 1;
-                    self.rejected_run += 1;
                 }
             }
         }
-        self.recent.push(s);
-        if self.recent.len() > 4 {
+        let t = self.time_s;
+        let rev = 1.05 / self.config.params.tower_rate_hz;
+        self.recent.retain(|(ts, _)| t - ts <= rev);
+        self.recent.push((t, s));
+        if self.recent.len() > 8 {
             self.recent.remove(0);
         }
-        if self.localised && self.rejected_run > 30 {
+        if self.localised && t - self.last_accept_s > self.config.lost_after_s {
             self.try_reseed();
         }
     }
 
-    /// Re-seed the EKF from a reliable ToTal fix of the recent sightings.
+    /// Re-seed the EKF from a ToTal fix of the last revolution's sightings
+    /// (robot lost or kidnapped): every ordered triple of sightings is
+    /// triangulated; fixes off the table or with `1/|D|` above the limit
+    /// are rejected; among the rest, the one whose predicted beacon widths
+    /// `2 asin(r/d)` best match the measured widths (χ² over 3 widths) wins.
     fn try_reseed(&mut self) {
         let f = &self.config.field;
-        let pose = self.ekf.pose();
-        let pred = f.beacons_m.map(|b| predicted_bearing(pose, b));
-        let Some(idx) = associate(&self.recent, pred, 30f64.to_radians()) else {
+        let sigma_w = std::f64::consts::SQRT_2 * self.config.params.tower_angle_noise_rad.max(1e-4);
+        let n = self.recent.len();
+        let mut best: Option<(f64, Pose)> = None;
+        for i in 0..n {
+            for j in (0..n).filter(|&j| j != i) {
+                for k in (0..n).filter(|&k| k != i && k != j) {
+                    let tri = [self.recent[i].1, self.recent[j].1, self.recent[k].1];
+                    let Ok(fix) = total(f.beacons_m, tri.map(|s| s.bearing_rad)) else {
+                        continue;
+                    };
+                    let p = fix.pose;
+                    let inside = p.x_m > 0.05
+                        && p.y_m > 0.05
+                        && p.x_m < f.size_m[0] - 0.05
+                        && p.y_m < f.size_m[1] - 0.05;
+                    if !inside || fix.inv_abs_d > self.config.total_max_inv_abs_d {
+                        continue;
+                    }
+                    let chi2: f64 = tri
+                        .iter()
+                        .zip(f.beacons_m)
+                        .map(|(s, b)| {
+                            let d = super::dist(b, p.xy()).max(f.beacon_radius_m * 1.01);
+                            ((s.width_rad - 2.0 * (f.beacon_radius_m / d).asin()) / sigma_w).powi(2)
+                        })
+                        .sum();
+                    if best.is_none_or(|(c, _)| chi2 < c) {
+                        best = Some((chi2, p));
+                    }
+                }
+            }
+        }
+        // χ²₃ 99.9 % = 16.3.
+        let Some((chi2, pose)) = best else {
             return;
         };
-        let Ok(fix) = total(f.beacons_m, idx.map(|i| self.recent[i].bearing_rad)) else {
-            return;
-        };
-        if fix.inv_abs_d > self.config.total_max_inv_abs_d {
+        if chi2 > 16.3 {
             return;
         }
         let p = Matrix3::from_diagonal(&Vector3::new(
@@ -324,8 +369,8 @@ impl GroundStack {
             0.02f64.powi(2),
             1f64.to_radians().powi(2),
         ));
-        self.ekf.reset(fix.pose, p);
-        self.rejected_run = 0;
+        self.ekf.reset(pose, p);
+        self.last_accept_s = self.time_s;
         self.stats.total_reseeds += 1;
     }
 }

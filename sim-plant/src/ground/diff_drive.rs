@@ -154,6 +154,11 @@ impl DiffDrive {
         self.pose
     }
 
+    /// Teleport the robot ("kidnapping", for relocalisation tests).
+    pub fn set_pose(&mut self, pose: Pose2) {
+        self.pose = pose;
+    }
+
     /// Wheel speeds (left, right), rad/s.
     pub fn wheel_speeds(&self) -> [f64; 2] {
         self.wheel_speed_rad_s
