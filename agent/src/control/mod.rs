@@ -16,25 +16,40 @@
 //!   delivered rotor speeds follow a faster first-order response.
 //! * [`allocation`] — prioritised motor allocation with saturation
 //!   (thrust, then roll/pitch, then yaw).
+//! * [`hover`] — linear near-hover controller; [`attitude`] — attitude-only
+//!   controller and the recovery set-point; [`supervisor`] — sequential
+//!   composition of `recover`, `hover` and `track` with stated domains.
 //!
 //! Typical use by the node, at a fixed control rate:
 //! ```ignore
 //! let mut ctl = Se3Controller::new(&params, Se3Gains::default())?;
 //! let out = ctl.update(&state, &reference, dt);   // dt: s since last call
 //! send(out.rotor_speeds);                          // rad/s, rotors as in the vehicle file
+//! // or, with recovery and mode switching:
+//! let mut sup = Supervisor::new(&params, SupervisorConfig::default())?;
+//! let (out, mode) = sup.update(&state, Some(&reference), dt); // None: hold position
+//! publish_mode(mode.as_str());                    // "recover" | "hover" | "track"
 //! ```
 
 pub mod allocation;
+pub mod attitude;
 pub mod flatness;
+pub mod hover;
 pub mod motor_lag;
 pub mod se3_control;
+pub mod supervisor;
 
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
 pub use allocation::{Allocation, Allocator};
+pub use attitude::{
+    recovery_target, AttitudeController, AttitudeGains, AttitudeTarget, RecoveryConfig,
+};
 pub use flatness::{flat_to_rotor_speeds, flat_to_state, state_to_flat, FlatState, FlatnessError};
+pub use hover::{HoverController, HoverDomain, HoverGains};
 pub use motor_lag::{MotorLagCompensator, MotorLagConfig};
-pub use se3_control::{Se3Controller, Se3Gains};
+pub use se3_control::{attitude_loop_margins, LoopMargins, Se3Controller, Se3Gains, WrenchCommand};
+pub use supervisor::{se3_attitude_lyapunov, Mode, Supervisor, SupervisorConfig, TrackDomain};
 
 /// The vehicle state as the controller sees it (an estimate, or the true
 /// state in simulation tests). Produced by the estimator.

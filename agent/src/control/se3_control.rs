@@ -203,6 +203,8 @@ pub struct WrenchCommand {
     pub r_des: Matrix3<f64>,
     pub w_des: Vector3<f64>,
     pub e_r: Vector3<f64>,
+    /// Angular-velocity error `e_ω = ω − Rᵀ R_d ω_d`, rad/s.
+    pub e_w: Vector3<f64>,
     pub psi: f64,
     pub e_x: Vector3<f64>,
 }
@@ -369,6 +371,7 @@ impl Se3Controller {
             r_des: r_d,
             w_des: w_d,
             e_r,
+            e_w,
             psi: so3::attitude_error_function(&r, &r_d),
             e_x,
         }
