@@ -11,7 +11,7 @@
 //! Q_r[j][k] = j!/(j−r)! · k!/(k−r)! / (j + k − 2r + 1)   (j, k ≥ r, else 0)
 //! ```
 //!
-//! (Mellinger & Kumar 2011, eq. (7)–(9), rewritten for `s ∈ [0, 1]` so that
+//! (the cost matrix of Mellinger & Kumar 2011, §IV, rewritten for `s ∈ [0, 1]` so that
 //! `Q_r` is a constant matrix and the duration only enters as a scalar
 //! factor — this keeps the Hessian entries O(1) whatever the durations.)
 

@@ -5,7 +5,7 @@
 //!
 //! Given waypoints `w_0 … w_N` and segment durations `T_0 … T_{N−1}`, find
 //! piecewise polynomials `p(t) ∈ ℝ³` (degree 7) and `ψ(t)` (degree 3)
-//! minimising (M&K eq. (5)–(7))
+//! minimising (M&K §IV, the cost with weights `μ_r`, `μ_ψ`; here `μ_r = 1`)
 //!
 //! ```text
 //! J = Σ_i ∫_0^{T_i} ‖d⁴p/dt⁴‖² dt  +  μ_ψ Σ_i ∫_0^{T_i} (d²ψ/dt²)² dt
@@ -37,9 +37,15 @@
 //! duration (so `T̂_i = T_i/T_ref` is O(1)) and space by the centre and
 //! half-diagonal `L_ref` of the waypoints' bounding box (so coefficients are
 //! O(1)); boundary derivatives and bounds are scaled consistently
-//! (`v̂ = v T_ref/L_ref`, `â = a T_ref²/L_ref`, …). The Hessian blocks are
-//! then divided by their largest entry, each equality row by its largest
-//! entry, and Clarabel's Ruiz equilibration handles what remains. Only the
+//! (`v̂ = v T_ref/L_ref`, `â = a T_ref²/L_ref`, …). Durations that differ
+//! between segments would still spread the Hessian over decades
+//! (`T̂^{-7}`: a 10× longer segment weighs 10⁷× less), which lets the
+//! solver's regularisation and tolerances distort the long segments, so
+//! the Clarabel variables are `y = ĉ / σ_i` with `σ_i = T̂_i^{r−1/2}`:
+//! every segment's Hessian block is then exactly `Q_r` (divided by its
+//! largest entry). Each equality row is divided by its largest entry, and
+//! Clarabel's Ruiz equilibration handles what remains; its gap and
+//! feasibility tolerances are tightened to 1e-9. Only the
 //! output is converted to the monomial coefficients in physical local
 //! time `τ` expected by [`Trajectory`] (`c_k = L_ref ĉ_k / T_i^k`).
 //!
@@ -55,7 +61,8 @@
 //! * **Closed form** (the special case without inequality constraints,
 //!   used by [`SolverChoice::Auto`]): the equality-constrained QP is a
 //!   linear system; it is solved in the unconstrained formulation of
-//!   Richter, Bry & Roy (ISRR 2013, §3): each segment is parametrised by
+//!   Richter, Bry & Roy (ISRR 2013, "Polynomial trajectory planning for
+//!   aggressive quadrotor flight in dense indoor environments", §3): each segment is parametrised by
 //!   its endpoint derivatives `0..r−1` (shared between neighbours, so
 //!   continuity up to `r−1` is built in), `J = Σ zᵀ R_i z` with
 //!   `R_i = T̂^{1−2r} D A₀⁻ᵀ Q_r A₀⁻¹ D`, and the free derivatives follow from
@@ -139,7 +146,7 @@ pub enum LimitNorm {
 
 /// Collective-thrust bound `m ‖a + g e_z‖ ≤ T_max` (differential flatness:
 /// the thrust is the mass times the norm of the acceleration the rotors
-/// must supply, Mellinger & Kumar eq. (2)–(3)). Convex in `a`: a
+/// must supply; Mellinger & Kumar §II–III, where `u₁ = m ‖r̈ + g z_W‖`). Convex in `a`: a
 /// second-order cone per sample.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

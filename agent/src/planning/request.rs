@@ -40,7 +40,9 @@ pub struct Waypoint {
     /// Position, m (world frame, z up).
     #[serde(alias = "p")]
     pub p_m: [f64; 3],
-    /// Yaw, rad; `None` leaves the yaw free here (continuity only).
+    /// Yaw, rad; `None` leaves the yaw free here (continuity only). Given
+    /// yaws are unwrapped so that each lies within π of the previous given
+    /// one (shortest turn); with no yaw at all the first waypoint gets 0.
     #[serde(default, alias = "yaw")]
     pub yaw_rad: Option<f64>,
     /// `true`: no position constraint here, only continuity (the position

@@ -1,6 +1,6 @@
 //! Sampling of a trajectory for plotting and checks: time, position,
 //! velocity, acceleration, yaw and the collective thrust the flatness map
-//! requires, `T = m ‖a + g e_z‖` (Mellinger & Kumar 2011, eq. (2)).
+//! requires, `T = m ‖a + g e_z‖` (Mellinger & Kumar 2011, §III).
 
 use super::error::PlanError;
 use serde::{Deserialize, Serialize};

@@ -16,8 +16,9 @@
 //!    and is iterated.
 //! 3. **Refinement** ([`refine_times`]): minimise
 //!    `F(T) = J(T) + k_T Σ T_i`, where `J(T)` is the optimal minimum-snap
-//!    cost for durations `T` (Richter, Bry & Roy 2013, §3.4; Mellinger &
-//!    Kumar 2011 §IV use the same gradient with fixed total time). The
+//!    cost for durations `T` (Richter, Bry & Roy 2013, §3; Mellinger &
+//!    Kumar 2011 §IV use the same numerical gradient with the total time
+//!    held fixed). The
 //!    gradient is taken numerically (central differences of `F` in
 //!    `u = ln T`, which keeps `T > 0` and makes the step scale-free),
 //!    followed by a projected step `T ← max(T e^{−αg}, T_min)` with Armijo
