@@ -182,3 +182,34 @@ pub fn recovery_target(
     let thrust_n = (m * t.dot(&b3)).clamp(lo, hi);
     AttitudeTarget { r_des, thrust_n }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::allocation::tests::vehicle;
+
+    /// The rotation-vector error keeps full strength near 180° (where the
+    /// geometric e_R has norm sin θ ≈ 0), and the torque is restoring.
+    #[test]
+    fn inverted_error_is_large_and_restoring() {
+        let p = vehicle("crazyflie");
+        let a = AttitudeController::new(&p, AttitudeGains::default()).unwrap();
+        let mut s = VehicleState::at_rest(Vector3::new(0.0, 0.0, 2.0), 0.0);
+        s.q = so3::from_rpy(170f64.to_radians(), 0.0, 0.0);
+        let t = recovery_target(&s, &p, &RecoveryConfig::default());
+        // the target is upright with the heading kept
+        assert!((t.r_des.column(2) - Vector3::z()).norm() < 1e-9);
+        let (m, e) = a.moments(&s, &t);
+        assert!((e.norm() - 170f64.to_radians()).abs() < 1e-9, "{e}");
+        assert!(m.x < 0.0, "{m}");
+        let ge = so3::attitude_error(&so3::rot(&s.q), &t.r_des);
+        assert!(ge.norm() < 0.2);
+        // inverted: low thrust (moment authority, not pushing down hard)
+        assert!((t.thrust_n - 0.3 * p.mass_kg * G).abs() < 1e-12);
+        // upright and falling: more than the weight, under the cap
+        let mut f = VehicleState::at_rest(Vector3::new(0.0, 0.0, 2.0), 0.0);
+        f.v = Vector3::new(0.0, 0.0, -2.0);
+        let t = recovery_target(&f, &p, &RecoveryConfig::default());
+        assert!(t.thrust_n > p.mass_kg * G && t.thrust_n <= 0.85 * p.max_thrust_n() + 1e-12);
+    }
+}

@@ -186,3 +186,54 @@ impl HoverController {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::allocation::tests::vehicle;
+
+    #[test]
+    fn hover_at_setpoint_is_weight_and_no_moment() {
+        let p = vehicle("crazyflie");
+        let h = HoverController::new(&p, HoverGains::default()).unwrap();
+        let s = VehicleState::at_rest(Vector3::new(1.0, 2.0, 1.0), 0.5);
+        let w = h.wrench(&s, &FlatOutputs::hold(s.p, 0.5));
+        assert!((w.thrust_n - p.mass_kg * G).abs() < 1e-12);
+        assert!(w.moments.norm() < 1e-15 && w.psi.abs() < 1e-12);
+    }
+
+    #[test]
+    fn small_angle_signs() {
+        let p = vehicle("crazyflie");
+        let h = HoverController::new(&p, HoverGains::default()).unwrap();
+        let sp = FlatOutputs::hold(Vector3::new(0.0, 0.0, 1.0), 0.0);
+        // vehicle at +x of the set-point: thrust must tilt towards −x
+        let s = VehicleState::at_rest(Vector3::new(0.05, 0.0, 1.0), 0.0);
+        let w = h.wrench(&s, &sp);
+        assert!(w.r_des[(0, 2)] < 0.0 && w.moments.y < 0.0, "{}", w.moments);
+        // at +y: tilt towards −y (a positive roll about x)
+        let s = VehicleState::at_rest(Vector3::new(0.0, 0.05, 1.0), 0.0);
+        let w = h.wrench(&s, &sp);
+        assert!(w.r_des[(1, 2)] < 0.0 && w.moments.x > 0.0, "{}", w.moments);
+        // same with a 90° heading: the tilt direction is in the world frame
+        let sp90 = FlatOutputs::hold(sp.p, std::f64::consts::FRAC_PI_2);
+        let s = VehicleState::at_rest(Vector3::new(0.05, 0.0, 1.0), std::f64::consts::FRAC_PI_2);
+        let w = h.wrench(&s, &sp90);
+        assert!(w.r_des[(0, 2)] < 0.0 && w.r_des[(1, 2)].abs() < 1e-12);
+        // below the set-point: more thrust
+        let s = VehicleState::at_rest(Vector3::new(0.0, 0.0, 0.9), 0.0);
+        assert!(h.wrench(&s, &sp).thrust_n > p.mass_kg * G);
+    }
+
+    #[test]
+    fn domain() {
+        let d = HoverDomain::default();
+        let sp = Vector3::new(0.0, 0.0, 1.0);
+        let mut s = VehicleState::at_rest(sp, 0.0);
+        assert!(d.contains(&s, &sp, 0.6));
+        s.q = so3::from_rpy(0.4, 0.0, 0.0);
+        assert!(d.contains(&s, &sp, 1.0) && !d.contains(&s, &sp, 0.6));
+        s.q = so3::from_rpy(3.0, 0.0, 0.0);
+        assert!(!d.contains(&s, &sp, 1.0));
+    }
+}
