@@ -944,6 +944,11 @@ impl QpBuilder<'_> {
             tol_gap_abs: 1e-9,
             tol_gap_rel: 1e-9,
             tol_feas: 1e-9,
+            // iterative refinement of each KKT solve dominated the run time
+            // at Clarabel's defaults (1e-13 / 1e-12); 1e-10 keeps the cost
+            // agreement with the closed form well below 1e-6
+            iterative_refinement_reltol: 1e-10,
+            iterative_refinement_abstol: 1e-10,
             ..Default::default()
         };
         let mut solver = DefaultSolver::new(&pmat, &q, &amat, &b, &cones, settings)
