@@ -10,7 +10,6 @@
 
 pub mod scenario;
 pub mod diff_drive;
-pub mod diff_drive;
 pub mod so3;
 pub mod vehicle;
 
