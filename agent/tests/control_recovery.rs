@@ -162,3 +162,95 @@ fn crazyflie_recover_hover_track_chain() {
     assert_eq!(r.modes.last(), Some(&Mode::Track), "{:?}", r.modes);
     assert!(r.min_z > 0.0);
 }
+
+/// The stated SE(3) domain is honest on the real plant (motor lag,
+/// saturation, aero): from states in the supervisor's `track` domain
+/// (`V = ½ Σ e_Ω,i²/k_p,i + Ψ < 1` and a feasible wrench), the SE(3)
+/// controller alone converges. (Without the feasibility condition a
+/// hummingbird state with V0 = 0.91 — 74° tilt, 7 rad/s — diverges.)
+#[test]
+fn se3_converges_from_its_stated_domain() {
+    use rand::{Rng, SeedableRng};
+    use swarm_agent::control::{se3_attitude_lyapunov, Se3Controller, Se3Gains};
+    let mut checked = 0;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    for name in ["crazyflie", "hummingbird"] {
+        let p = vehicle(name);
+        let g = Se3Gains::default();
+        let plant = Multirotor::new(p.clone(), ModelOptions::default());
+        let mut worst_v0: f64 = 0.0;
+        for _ in 0..20 {
+            let target = Vector3::new(0.0, 0.0, 2.0);
+            let reference = FlatOutputs::hold(target, 0.0);
+            // Ψ = 1 − cos θ for a rotation by θ from R_d = I: pick θ, axis, rates
+            let (v0, s) = loop {
+                let axis = Vector3::new(
+                    rng.gen_range(-1.0..1.0),
+                    rng.gen_range(-1.0..1.0),
+                    rng.gen_range(-1.0..1.0),
+                );
+                if axis.norm() < 0.1 {
+                    continue;
+                }
+                let theta: f64 = rng.gen_range(0.0..1.5);
+                let w = Vector3::new(
+                    rng.gen_range(-15.0..15.0),
+                    rng.gen_range(-15.0..15.0),
+                    rng.gen_range(-6.0..6.0),
+                );
+                let mut s = MultirotorState::hovering(&p, target, 0.0);
+                s.q = so3::exp(&(axis.normalize() * theta));
+                s.w = w;
+                let v0 = se3_attitude_lyapunov(
+                    &w,
+                    1.0 - theta.cos(),
+                    g.att_kp_rp_per_s2,
+                    g.att_kp_yaw_per_s2,
+                );
+                let seen = VehicleState {
+                    p: s.p,
+                    v: s.v,
+                    q: s.q,
+                    w: s.w,
+                };
+                let mut sup = Supervisor::new(&p, SupervisorConfig::default()).unwrap();
+                sup.motor_lag().reset(s.rotor_speeds);
+                if sup.track_domain_contains(&seen, &reference, false) {
+                    assert!(v0 < 1.0);
+                    break (v0, s);
+                }
+            };
+            worst_v0 = worst_v0.max(v0);
+            let mut s = s;
+            let mut ctl = Se3Controller::new(&p, g).unwrap();
+            ctl.motor_lag().reset(s.rotor_speeds);
+            let mut min_z = s.p.z;
+            for _ in 0..1200 {
+                let seen = VehicleState {
+                    p: s.p,
+                    v: s.v,
+                    q: s.q,
+                    w: s.w,
+                };
+                let out = ctl.update(&seen, &reference, CTRL_DT);
+                for _ in 0..SUBSTEPS {
+                    plant.step(&mut s, &out.rotor_speeds, CTRL_DT / SUBSTEPS as f64);
+                }
+                min_z = min_z.min(s.p.z);
+            }
+            let tilt = (s.q * Vector3::z()).z.clamp(-1.0, 1.0).acos();
+            assert!(
+                tilt < 1e-3 && s.w.norm() < 1e-2 && (s.p - target).norm() < 0.02,
+                "{name}: from V0 = {v0:.2} ended tilt {tilt}, |w| {}, |e_x| {}",
+                s.w.norm(),
+                (s.p - target).norm()
+            );
+            assert!(min_z > 1.0, "{name}: dropped to {min_z}");
+        }
+        println!(
+            "{name}: SE(3) converged from 20 random states of its domain (largest V0 {worst_v0:.2})"
+        );
+        checked += 1;
+    }
+    assert_eq!(checked, 2);
+}

@@ -24,8 +24,9 @@
 //! domain [`se3_attitude_lyapunov`] `= ½ Σ e_Ω,i²/k_p,i + Ψ < 2` (for
 //! `K_p = k_p I` this is Lee's bound with `J → I`). The proof ignores motor
 //! lag and saturation, so [`TrackDomain`] keeps a margin (`V < 1` by
-//! default) and bounds the position error (Lee's Prop. 3 needs bounded
-//! `e_x` so that `F_des` stays bounded).
+//! default), bounds the position error (Lee's Prop. 3 needs bounded
+//! `e_x` so that `F_des` stays bounded) and requires the SE(3) wrench at
+//! the current state to be within the rotors' limits (no saturation).
 //!
 //! Hysteresis: a mode is *entered* only if the state is inside its domain
 //! shrunk by `entry_scale` (0.6), and kept while it is inside the full
@@ -79,6 +80,11 @@ pub struct TrackDomain {
     pub max_lyapunov: f64,
     /// Largest position error to the reference, m.
     pub max_pos_err_m: f64,
+    /// Also require the SE(3) wrench at the current state to be feasible
+    /// (no thrust clipping, no roll/pitch scaling): Lee's argument assumes
+    /// the moment is delivered, and on the hummingbird a 74° tilt with
+    /// 7 rad/s (V ≈ 0.9) saturates the rotors and diverges.
+    pub require_unsaturated: bool,
 }
 
 impl Default for TrackDomain {
@@ -86,6 +92,7 @@ impl Default for TrackDomain {
         Self {
             max_lyapunov: 1.0,
             max_pos_err_m: 1.0,
+            require_unsaturated: true,
         }
     }
 }
@@ -185,9 +192,25 @@ impl Supervisor {
     ) -> bool {
         let w = self.se3.wrench(state, reference, &self.lag.predicted());
         let g = &self.cfg.se3;
+        let td = self.cfg.track_domain;
         let v = se3_attitude_lyapunov(&w.e_w, w.psi, g.att_kp_rp_per_s2, g.att_kp_yaw_per_s2);
-        v < self.cfg.track_domain.max_lyapunov * scale
-            && w.e_x.norm() < self.cfg.track_domain.max_pos_err_m * scale
+        let feasible = !td.require_unsaturated || {
+            let a = self.allocator.allocate(w.thrust_n, &w.moments);
+            !a.thrust_clipped && a.roll_pitch_scale >= 1.0
+        };
+        v < td.max_lyapunov * scale && w.e_x.norm() < td.max_pos_err_m * scale && feasible
+    }
+
+    /// Whether `state` is inside the `track` domain for `reference`: the
+    /// stay domain (`entry = false`) or the stricter entry domain.
+    pub fn track_domain_contains(
+        &mut self,
+        state: &VehicleState,
+        reference: &FlatOutputs,
+        entry: bool,
+    ) -> bool {
+        let scale = if entry { self.entry } else { 1.0 };
+        self.in_track_domain(state, reference, scale)
     }
 
     fn hold_here(&mut self, state: &VehicleState) {
