@@ -103,7 +103,7 @@ fn bench(c: &mut Criterion) {
         k += 1;
         let t = k as f64 * 0.005;
         ukf.push_imu(&imu_at(t)).expect("imu");
-        if k % 2 == 0 {
+        if k & 1 == 0 {
             ukf.push_mocap(&mocap_at(t)).expect("mocap");
         }
     }

@@ -52,7 +52,7 @@ pub fn max_position_sigma_m(p_pos: &Matrix3<f64>) -> f64 {
 /// Health from a position covariance block.
 pub fn assess_position(p_pos: &Matrix3<f64>, cfg: &HealthConfig) -> Health {
     let s = max_position_sigma_m(p_pos);
-    if !(s <= cfg.land_pos_sigma_m) {
+    if s.is_nan() || s > cfg.land_pos_sigma_m {
         Health::Land
     } else if s > cfg.hold_pos_sigma_m {
         Health::HoldPosition

@@ -16,7 +16,7 @@ mod ukf_tests;
 
 pub use health::{Health, HealthConfig};
 pub use ukf::{
-    BaroConfig, Cov, ErrVec, Estimate, EstimationError, FilterStats, GpsConfig, ImuInput, ImuNoiseConfig,
-    InitConfig, MeasOutcome, MocapConfig, NominalState, RecoveryReport, Sensor, SensorCounters, Ukf, UkfConfig,
-    UkfCore, UpdateReport,
+    BaroConfig, Cov, ErrVec, Estimate, EstimationError, FilterStats, GpsConfig, ImuInput,
+    ImuNoiseConfig, InitConfig, MeasOutcome, MocapConfig, NominalState, RecoveryReport, Sensor,
+    SensorCounters, Ukf, UkfConfig, UkfCore, UpdateReport,
 };

@@ -116,7 +116,7 @@
 
 use std::collections::VecDeque;
 
-use nalgebra::{Cholesky, Matrix3, SMatrix, SVector, UnitQuaternion, Vector3};
+use nalgebra::{Cholesky, Matrix3, Quaternion, SMatrix, SVector, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use swarm_core::so3;
 use swarm_proto::plant_to_agent::{BaroSample, GpsSample, ImuSample, MocapSample};
@@ -409,7 +409,7 @@ impl UkfConfig {
         }
         let n = N as f64;
         let lambda = self.ut_alpha * self.ut_alpha * (n + self.ut_kappa) - n;
-        if !(n + lambda > 0.0) || !lambda.is_finite() {
+        if n + lambda <= 0.0 || !lambda.is_finite() {
             return Err(EstimationError::Config(
                 "ut_alpha/ut_kappa give n + λ ≤ 0".into(),
             ));
@@ -428,6 +428,23 @@ impl UkfConfig {
 // ---------------------------------------------------------------------------
 // State, inputs, unscented core
 // ---------------------------------------------------------------------------
+
+/// `Exp(φ)` as a unit quaternion, with a Taylor series for |φ| < 0.01 rad
+/// (truncation error < 3e-17) and `so3::exp` otherwise. A local helper:
+/// `swarm_core::so3::exp` has no small-angle path, and this one removes the
+/// sin/cos/sqrt from the per-sigma-point propagation.
+#[inline]
+pub fn exp_rv(phi: &Vector3<f64>) -> UnitQuaternion<f64> {
+    let t2 = phi.norm_squared();
+    if t2 < 1e-4 {
+        // cos(θ/2) = 1 − θ²/8 + θ⁴/384 − …,  sin(θ/2)/θ = ½ − θ²/48 + θ⁴/3840 − …
+        let w = 1.0 - t2 / 8.0 + t2 * t2 / 384.0;
+        let k = 0.5 - t2 / 48.0 + t2 * t2 / 3840.0;
+        UnitQuaternion::new_unchecked(Quaternion::new(w, phi.x * k, phi.y * k, phi.z * k))
+    } else {
+        so3::exp(phi)
+    }
+}
 
 /// Nominal (full) state.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -465,7 +482,7 @@ impl NominalState {
         Self {
             p: self.p + d.fixed_rows::<3>(IDX_P),
             v: self.v + d.fixed_rows::<3>(IDX_V),
-            q: self.q * so3::exp(&d.fixed_rows::<3>(IDX_TH).into_owned()),
+            q: self.q * exp_rv(&d.fixed_rows::<3>(IDX_TH).into_owned()),
             ba: self.ba + d.fixed_rows::<3>(IDX_BA),
             bg: self.bg + d.fixed_rows::<3>(IDX_BG),
             bb: self.bb + d[IDX_BB],
@@ -588,6 +605,58 @@ struct ProcessNoise {
     bb2: f64,
 }
 
+/// Plain Cholesky–Banachiewicz factorisation `A = L Lᵀ` of a symmetric
+/// matrix (only the lower triangle of `a` is read); `None` if not positive
+/// definite. Written out because, for 16×16, it is several times faster than
+/// the generic nalgebra decomposition.
+fn cholesky_lower(a: &Cov) -> Option<Cov> {
+    let a = a.as_slice();
+    let mut l = [0.0f64; N * N];
+    for j in 0..N {
+        // Column-major: element (r, c) at c * N + r.
+        let mut d = a[j * N + j];
+        for k in 0..j {
+            let ljk = l[k * N + j];
+            d -= ljk * ljk;
+        }
+        if d.is_nan() || d <= 0.0 || !d.is_finite() {
+            return None;
+        }
+        let djj = d.sqrt();
+        l[j * N + j] = djj;
+        let inv = 1.0 / djj;
+        for i in j + 1..N {
+            let mut s = a[j * N + i];
+            for k in 0..j {
+                s -= l[k * N + i] * l[k * N + j];
+            }
+            l[j * N + i] = s * inv;
+        }
+    }
+    Some(Cov::from_column_slice(&l))
+}
+
+/// `Σⱼ dⱼ dⱼᵀ` over the columns of `dev`, computing one triangle only.
+fn gram(dev: &SMatrix<f64, N, NSIG>) -> Cov {
+    let d = dev.as_slice();
+    let mut p = [0.0f64; N * N];
+    for c in d.chunks_exact(N) {
+        for b in 0..N {
+            let cb = c[b];
+            let col = &mut p[b * N..(b + 1) * N];
+            for a in b..N {
+                col[a] += c[a] * cb;
+            }
+        }
+    }
+    for b in 0..N {
+        for a in b + 1..N {
+            p[a * N + b] = p[b * N + a];
+        }
+    }
+    Cov::from_column_slice(&p)
+}
+
 /// Lower Cholesky factor of a (symmetrised) covariance, with a little
 /// diagonal jitter as a last resort against round-off.
 fn chol_lower(p: &Cov) -> Result<Cov, EstimationError> {
@@ -598,8 +667,8 @@ fn chol_lower(p: &Cov) -> Result<Cov, EstimationError> {
     let max_diag = m.diagonal().max().max(1e-300);
     let mut jitter = 1e-14 * max_diag;
     for _ in 0..4 {
-        if let Some(c) = Cholesky::new(m) {
-            return Ok(c.unpack());
+        if let Some(l) = cholesky_lower(&m) {
+            return Ok(l);
         }
         for i in 0..N {
             m[(i, i)] += jitter;
@@ -674,7 +743,7 @@ impl UkfCore {
     fn f(&self, x: &NominalState, u: &ImuInput, dt: f64) -> NominalState {
         let w = u.gyro - x.bg;
         let fb = u.accel - x.ba;
-        let half = so3::exp(&(w * (0.5 * dt)));
+        let half = exp_rv(&(w * (0.5 * dt)));
         let q_mid = x.q * half;
         let a = q_mid * fb + self.gravity;
         NominalState {
@@ -728,7 +797,7 @@ impl UkfCore {
 
     /// Unscented propagation over `dt` with IMU input `u`, eqs. (2)–(4).
     pub fn predict(&mut self, u: &ImuInput, dt: f64) -> Result<(), EstimationError> {
-        if !(dt > 0.0) || !dt.is_finite() {
+        if dt.is_nan() || dt <= 0.0 || !dt.is_finite() {
             return Err(EstimationError::BadTimeStep(dt));
         }
         let l = chol_lower(&self.p)? * self.w.scale;
@@ -747,7 +816,7 @@ impl UkfCore {
         for mut c in dev.column_iter_mut() {
             c -= mean;
         }
-        let mut p = dev * dev.transpose() * self.w.wi + mean * mean.transpose() * self.w.wc0;
+        let mut p = gram(&dev) * self.w.wi + mean * mean.transpose() * self.w.wc0;
         p += self.process_noise(dt);
         self.x = x0.boxplus(&mean);
         self.p = 0.5 * (p + p.transpose());
@@ -779,15 +848,15 @@ impl UkfCore {
         }
         let d0 = z0 - zhat;
         let mut s = d0 * d0.transpose() * self.w.wc0 + r;
-        let mut c = SMatrix::<f64, N, M>::zeros();
-        for (j, mut col) in zp.column_iter_mut().enumerate() {
+        // Cross covariance: the error of sigma point ±i is ±Lᵢ, so
+        // C = Σᵢ wᵢ Lᵢ (zᵢ⁺ − zᵢ⁻)ᵀ = wᵢ L Dᵀ (the ẑ terms cancel).
+        let mut dz = SMatrix::<f64, M, N>::zeros();
+        for i in 0..N {
+            dz.set_column(i, &(zp.column(i) - zp.column(N + i)));
+        }
+        let c = l * dz.transpose() * self.w.wi;
+        for mut col in zp.column_iter_mut() {
             col -= zhat;
-            let dx = if j < N {
-                l.column(j).into_owned()
-            } else {
-                -l.column(j - N)
-            };
-            c += dx * col.transpose() * self.w.wi;
         }
         s += zp * zp.transpose() * self.w.wi;
         let s = 0.5 * (s + s.transpose());
@@ -822,12 +891,15 @@ impl UkfCore {
         report.jump_pos_m = dp.norm();
         report.jump_att_rad = dth.norm();
         report.accepted = true;
-        let mut p = self.p - k * s * k.transpose();
-        // Reset Jacobian for the right-perturbed rotation vector.
-        let mut g = Cov::identity();
-        g.fixed_view_mut::<3, 3>(IDX_TH, IDX_TH)
-            .copy_from(&(Matrix3::identity() - so3::hat(&dth) * 0.5));
-        p = g * p * g.transpose();
+        // P − K S Kᵀ = P − C Kᵀ.
+        let mut p = self.p - c * k.transpose();
+        // Reset Jacobian for the right-perturbed rotation vector, applied to
+        // the attitude rows and columns only: P ← G P Gᵀ.
+        let g = Matrix3::identity() - so3::hat(&dth) * 0.5;
+        let rows = g * p.fixed_rows::<3>(IDX_TH);
+        p.fixed_rows_mut::<3>(IDX_TH).copy_from(&rows);
+        let cols = p.fixed_columns::<3>(IDX_TH) * g.transpose();
+        p.fixed_columns_mut::<3>(IDX_TH).copy_from(&cols);
         self.p = 0.5 * (p + p.transpose());
         self.x = self.x.boxplus(&dx);
         Ok(report)
@@ -1311,7 +1383,7 @@ impl Ukf {
                     return Ok(false);
                 };
                 let f = u.accel;
-                if !(f.norm() > 1e-3) {
+                if f.norm().is_nan() || f.norm() <= 1e-3 {
                     return Ok(false);
                 }
                 let roll = f.y.atan2(f.z);

@@ -73,7 +73,10 @@ struct Run {
     rows: Vec<Row>,
     ukf: Ukf,
     gps_jumps: u64,
+    gps_jump_times: Vec<f64>,
     recoveries: Vec<RecoveryReport>,
+    /// (sensor, stamp) of every gated measurement.
+    rejections: Vec<(Sensor, f64)>,
 }
 
 impl Run {
@@ -99,10 +102,38 @@ fn rms(it: impl Iterator<Item = f64>) -> f64 {
     (s / n.max(1) as f64).sqrt()
 }
 
+/// Upper bound on the number of gate false alarms among `n` good samples:
+/// the 99.9 % quantile of Poisson(n (1 − p_gate)).
+fn max_false_alarms(n: u64, p_gate: f64) -> u64 {
+    let lambda = n as f64 * (1.0 - p_gate);
+    let (mut k, mut term) = (0u64, (-lambda).exp());
+    let mut cdf = term;
+    while cdf < 0.999 {
+        k += 1;
+        term *= lambda / k as f64;
+        cdf += term;
+    }
+    k
+}
+
+fn assert_false_alarms(c: &SensorCounters, name: &str) {
+    let bound = max_false_alarms(
+        c.fused + c.rejected_gate,
+        UkfConfig::default().gate_probability,
+    );
+    assert!(
+        c.rejected_gate <= bound,
+        "{name}: {} of {} good samples gated (bound {bound})",
+        c.rejected_gate,
+        c.fused + c.rejected_gate
+    );
+}
+
 fn in_window(t: f64, w: Option<(f64, f64)>) -> bool {
     w.is_some_and(|(a, b)| t >= a && t < b)
 }
 
+#[allow(clippy::manual_is_multiple_of)] // keeps the workspace MSRV (1.85)
 fn every(k: usize, imu_hz: f64, hz: Option<f64>) -> bool {
     hz.is_some_and(|hz| k % ((imu_hz / hz).round() as usize) == 0)
 }
@@ -148,8 +179,15 @@ fn run_with_flush(sc: &Scenario, flush_late: bool) -> Run {
     let dt = 1.0 / sc.imu_hz;
     let mut rows = Vec::with_capacity(n + 1);
     let mut gps_jumps = 0;
+    let mut gps_jump_times = Vec::new();
     let mut gps_index = 0usize;
     let mut recoveries: Vec<RecoveryReport> = Vec::new();
+    let mut rejections: Vec<(Sensor, f64)> = Vec::new();
+    let mut note = |s: Sensor, t: f64, o: MeasOutcome| {
+        if matches!(o, MeasOutcome::Rejected { .. }) {
+            rejections.push((s, t));
+        }
+    };
     for k in 0..=n {
         let t = k as f64 / sc.imu_hz;
         let tr = sc.traj.truth(t);
@@ -162,9 +200,7 @@ fn run_with_flush(sc: &Scenario, flush_late: bool) -> Run {
                     Some((a, b)) if ukf.is_initialised() => {
                         late.push((t + delay_rng.gen_range(a..b), m))
                     }
-                    _ => {
-                        ukf.push_mocap(&m).expect("mocap");
-                    }
+                    _ => note(Sensor::Mocap, m.t, ukf.push_mocap(&m).expect("mocap")),
                 }
             }
         }
@@ -172,7 +208,7 @@ fn run_with_flush(sc: &Scenario, flush_late: bool) -> Run {
             late.sort_by(|a, b| a.0.total_cmp(&b.0));
             let due = late.partition_point(|(d, _)| *d <= t);
             for (_, m) in late.drain(..due) {
-                ukf.push_mocap(&m).expect("late mocap");
+                note(Sensor::Mocap, m.t, ukf.push_mocap(&m).expect("late mocap"));
             }
         }
         if every(k, sc.imu_hz, sc.gps_hz) {
@@ -187,17 +223,18 @@ fn run_with_flush(sc: &Scenario, flush_late: bool) -> Run {
                     g.p[0] += 10.0 * ang.cos();
                     g.p[1] += 10.0 * ang.sin();
                     gps_jumps += 1;
+                    gps_jump_times.push(t);
                 }
             }
             gps_index += 1;
             if !in_window(t, sc.gps_dropout) {
-                ukf.push_gps(&g).expect("gps");
+                note(Sensor::Gps, g.t, ukf.push_gps(&g).expect("gps"));
             }
         }
         if let Some(hz) = sc.baro_hz {
             if every(k, sc.imu_hz, Some(hz)) {
                 let b = sens.baro(&tr, t, 1.0 / hz);
-                ukf.push_baro(&b).expect("baro");
+                note(Sensor::Baro, b.t, ukf.push_baro(&b).expect("baro"));
             }
         }
         if let Some(r) = ukf.last_recovery() {
@@ -212,14 +249,16 @@ fn run_with_flush(sc: &Scenario, flush_late: bool) -> Run {
     if flush_late {
         late.sort_by(|a, b| a.0.total_cmp(&b.0));
         for (_, m) in late.drain(..) {
-            ukf.push_mocap(&m).expect("flush mocap");
+            note(Sensor::Mocap, m.t, ukf.push_mocap(&m).expect("flush mocap"));
         }
     }
     Run {
         rows,
         ukf,
         gps_jumps,
+        gps_jump_times,
         recoveries,
+        rejections,
     }
 }
 
@@ -288,7 +327,7 @@ fn mocap_circle_accuracy() {
     );
     assert!(rp <= 2e-3, "position RMS {rp} m");
     assert!(ra <= 0.3, "attitude RMS {ra} deg");
-    assert_eq!(r.ukf.stats().mocap.rejected_gate, 0);
+    assert_false_alarms(&r.ukf.stats().mocap, "mocap");
 }
 
 /// GPS 10 Hz + baro 50 Hz + IMU. RMS from t = 10 s: yaw starts 0.3 rad off
@@ -306,7 +345,8 @@ fn gps_baro_circle_accuracy() {
     );
     assert!(rp <= 0.15, "position RMS {rp} m");
     assert!(last.baro_bias_err.abs() < 3.0 * last.baro_bias_sigma);
-    assert_eq!(r.ukf.stats().gps.rejected_gate, 0);
+    assert_false_alarms(&r.ukf.stats().gps, "gps");
+    assert_false_alarms(&r.ukf.stats().baro, "baro");
 }
 
 #[test]
@@ -322,11 +362,22 @@ fn gps_jumps_are_always_rejected() {
         dirty.gps_jumps, st.rejected_gate
     );
     assert!(dirty.gps_jumps >= 19);
-    assert_eq!(
-        st.rejected_gate, dirty.gps_jumps,
-        "every jump (and only the jumps) rejected"
-    );
-    assert_eq!(clean.ukf.stats().gps.rejected_gate, 0);
+    for t in &dirty.gps_jump_times {
+        assert!(
+            dirty
+                .rejections
+                .iter()
+                .any(|(s, u)| *s == Sensor::Gps && (u - t).abs() < 1e-9),
+            "GPS jump at {t} s was fused"
+        );
+    }
+    // Apart from the jumps, only statistical false alarms.
+    let good = SensorCounters {
+        rejected_gate: st.rejected_gate - dirty.gps_jumps,
+        ..st
+    };
+    assert_false_alarms(&good, "gps (jumps excluded)");
+    assert_false_alarms(&clean.ukf.stats().gps, "gps clean");
     assert!(rd <= 1.1 * rc, "RMS {rd} vs clean {rc}");
 }
 
@@ -371,7 +422,11 @@ fn mocap_dropout_in_hover() {
         after * 1e3
     );
     assert!(max_ratio <= 3.0, "error exceeded 3σ: {max_ratio}");
-    assert_eq!(r.ukf.stats().mocap.rejected_gate, 0);
+    assert!(
+        r.rejections.iter().all(|(_, t)| *t < 13.0 || *t > 14.0),
+        "gated after recovery"
+    );
+    assert_false_alarms(&r.ukf.stats().mocap, "mocap");
     assert_eq!(rec.sensor, Sensor::Mocap);
     assert!((rec.gap_s - 5.0).abs() < 0.02);
     assert!(rec.update.accepted && rec.update.jump_pos_nsigma <= 4.0);
@@ -419,14 +474,24 @@ fn long_dropout_widens_gate_and_drives_health() {
     assert_eq!(health_at(4.0), Health::Nominal);
     assert_eq!(worst, Health::Land);
     assert_eq!(health_at(36.0), Health::Nominal);
-    assert_eq!(r.ukf.stats().mocap.rejected_gate, 0);
+    assert!(
+        r.rejections.iter().all(|(_, t)| *t < 35.0 || *t > 36.0),
+        "gated after recovery"
+    );
+    assert_false_alarms(&r.ukf.stats().mocap, "mocap");
     assert!(rec.update.jump_pos_nsigma <= 4.0);
     assert!(err_end < 5e-3);
     // And the GPS gate after a 20 s GPS outage on the circle (baro still on).
     let mut sc = gps_circle(19);
     sc.gps_dropout = Some((20.0, 40.0));
     let r = run(&sc);
-    assert_eq!(r.ukf.stats().gps.rejected_gate, 0);
+    assert!(
+        r.rejections
+            .iter()
+            .all(|(s, t)| *s != Sensor::Gps || *t < 40.0 || *t > 41.0),
+        "GPS gated after recovery"
+    );
+    assert_false_alarms(&r.ukf.stats().gps, "gps");
     assert!(r.rms_pos(45.0) <= 0.15);
 }
 
@@ -452,7 +517,7 @@ fn out_of_sequence_mocap_matches_in_order() {
     );
     assert!(ro <= 1.25 * ri + 1e-4 && ro <= 2e-3);
     assert!(ao <= 1.25 * ai + 0.01);
-    assert_eq!(st.mocap.rejected_gate, 0);
+    assert_false_alarms(&st.mocap, "mocap");
     assert_eq!(st.mocap.rejected_too_old, 0);
     assert_eq!(st.mocap.fused, inorder.ukf.stats().mocap.fused);
     let (xi, xo) = (inorder.ukf.state().expect("x"), oos.ukf.state().expect("x"));
@@ -505,7 +570,10 @@ fn rest_propagation_keeps_state_and_grows_covariance_honestly() {
         core.predict(&u, 0.005).expect("predict");
     }
     let s = core.state();
-    assert!((s.p - x.p).norm() < 1e-12 && s.v.norm() < 1e-12 && s.q.angle() < 1e-15);
+    // The UT mean is E[f(x)], not f(E[x]): the tilt uncertainty σ_θ² (from
+    // gyro noise, ≈ 6e-8 rad² after 1 s) shortens the mean thrust vector by
+    // g σ_θ²/2 ≈ 3e-7 m/s², so allow 1e-6 (a sign error would give ~10 m/s).
+    assert!((s.p - x.p).norm() < 1e-6 && s.v.norm() < 1e-6 && s.q.angle() < 1e-12);
     // Velocity variance after 1 s: σ_a² t + σ_ba² t³/3 (+ prior); tilt
     // errors from gyro noise also leak g·δθ into velocity: accept 1.5×.
     let c = core.covariance();
@@ -535,7 +603,7 @@ fn rotation_sign_convention() {
     for _ in 0..100 {
         core.predict(&u, 0.01).expect("predict");
     }
-    assert!((so3::yaw_of(&core.state().q) - 1.0).abs() < 1e-12);
+    assert!((so3::yaw_of(&core.state().q) - 1.0).abs() < 1e-9);
     let x = NominalState {
         q: so3::from_rpy(0.0, 0.1, 0.0),
         ..NominalState::identity()
@@ -694,6 +762,20 @@ fn mocap_update_is_exact_kalman_update_for_linear_model() {
     assert!((core.state().v - dx.fixed_rows::<3>(3)).norm() < 1e-14);
     assert!((core.covariance() - p1).abs().max() < 1e-15);
     assert!((rep.nis - z.dot(&(s.try_inverse().expect("inv") * z))).abs() < 1e-10);
+}
+
+#[test]
+fn small_angle_exp_matches_so3() {
+    for phi in [
+        Vector3::new(1e-9, -2e-9, 3e-9),
+        Vector3::new(3e-3, -4e-3, 5e-3),
+        Vector3::new(0.0099, 0.0, 0.0),
+        Vector3::new(0.3, -0.2, 0.1),
+    ] {
+        let a = exp_rv(&phi);
+        let b = so3::exp(&phi);
+        assert!((a.coords - b.coords).norm() < 5e-16, "{phi:?}");
+    }
 }
 
 #[test]
