@@ -111,7 +111,9 @@ impl AttitudeController {
 #[serde(default, deny_unknown_fields)]
 pub struct RecoveryConfig {
     /// Thrust while far from upright, as a fraction of the weight (keeps
-    /// moment authority, which scales with the collective thrust).
+    /// moment authority, which scales with the collective thrust; close to
+    /// the hover speed so the slow motors need not spin down and up again:
+    /// on the plant 0.8 lost less altitude than 0.5, 0.3 or 0.15).
     pub flip_thrust_fraction: f64,
     /// Upper bound on the recovery thrust as a fraction of the maximum
     /// (leaves room for roll/pitch: the allocation serves thrust first).
@@ -127,7 +129,7 @@ pub struct RecoveryConfig {
 impl Default for RecoveryConfig {
     fn default() -> Self {
         Self {
-            flip_thrust_fraction: 0.3,
+            flip_thrust_fraction: 0.8,
             max_thrust_fraction: 0.85,
             kv_z_per_s: 4.0,
             kv_xy_per_s: 2.0,
@@ -204,8 +206,9 @@ mod tests {
         assert!(m.x < 0.0, "{m}");
         let ge = so3::attitude_error(&so3::rot(&s.q), &t.r_des);
         assert!(ge.norm() < 0.2);
-        // inverted: low thrust (moment authority, not pushing down hard)
-        assert!((t.thrust_n - 0.3 * p.mass_kg * G).abs() < 1e-12);
+        // inverted: the flip thrust floor (moment authority scales with it)
+        let floor = RecoveryConfig::default().flip_thrust_fraction * p.mass_kg * G;
+        assert!((t.thrust_n - floor).abs() < 1e-12);
         // upright and falling: more than the weight, under the cap
         let mut f = VehicleState::at_rest(Vector3::new(0.0, 0.0, 2.0), 0.0);
         f.v = Vector3::new(0.0, 0.0, -2.0);
