@@ -322,10 +322,8 @@ proptest! {
     ) {
         let n = pts.len();
         let mut req = request(&pts, &times[..n - 1]);
-        for j in 1..n - 1 {
-            req.waypoints[j].free = free[j];
-        }
         for (j, w) in req.waypoints.iter_mut().enumerate() {
+            w.free = free[j] && j > 0 && j + 1 < n;
             w.yaw_rad = yaws[j];
         }
         req.boundary.start.velocity_m_s = v0;
