@@ -408,8 +408,11 @@ mod tests {
         fn smooth_trajectory_round_trip(cx in coeffs6(), cy in coeffs6(), cz in coeffs6(),
                                         cyaw in prop::array::uniform4(-1.0..1.0f64), t in 0.0..1.0f64) {
             let flat = poly_flat(&cx, &cy, &cz, &cyaw, t);
-            // stay away from free fall (where every derivative blows up)
-            prop_assume!((flat.a + Vector3::z() * G).norm() > 2.0);
+            // stay away from free fall (where every derivative blows up) and
+            // from body z horizontal (where the inverse yaw map is singular):
+            // tilt ≤ 1.2 rad as in the state → flat test
+            let t_acc = flat.a + Vector3::z() * G;
+            prop_assume!(t_acc.norm() > 2.0 && t_acc.z >= 1.2f64.cos() * t_acc.norm());
             let fs = flat_to_state(&flat, M, &inertia()).unwrap();
             let back = state_to_flat(&flat.p, &flat.v, &fs, M, &inertia()).unwrap();
             prop_assert!(close(&flat, &back, 1e-9), "{:?}\n{:?}", flat, back);
