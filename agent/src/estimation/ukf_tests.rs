@@ -1,6 +1,6 @@
 //! Scenario tests of the UKF against the truth simulator in [`super::sim`].
 //!
-//! Run with `--release` for speed (they also pass in the dev profile). Each
+//! Run with `--release` (the 60 s scenarios are slow at opt-level 1). Each
 //! scenario is seeded, so a failure is reproducible; the tolerances are the
 //! task's physical requirements or χ² bounds, not tuned to the seeds.
 
