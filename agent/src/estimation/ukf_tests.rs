@@ -170,6 +170,7 @@ fn run(sc: &Scenario) -> Run {
     run_with_flush(sc, false)
 }
 
+#[allow(clippy::manual_is_multiple_of)] // keeps the workspace MSRV (1.85)
 fn run_with_flush(sc: &Scenario, flush_late: bool) -> Run {
     let mut ukf = Ukf::new(sc.cfg).expect("config");
     let mut sens = Sensors::new(sc.noise, sc.seed);
@@ -800,4 +801,56 @@ fn config_serde_and_validation() {
     let mut bad = cfg;
     bad.mocap.pos_sigma_m = -1.0;
     assert!(bad.validate().is_err());
+}
+
+/// Seed sweep of the statistical scenarios (reporting only; run with
+/// `--ignored --nocapture`). With 95 % NEES bounds about one seed in twenty
+/// is expected outside them.
+#[test]
+#[ignore]
+fn seed_sweep_report() {
+    for seed in 100..112 {
+        let r = run(&mocap_circle(seed, 60.0));
+        let s: Vec<f64> = r
+            .rows
+            .iter()
+            .filter(|row| row.t >= 2.0 - 1e-9 && ((row.t / 2.0).round() * 2.0 - row.t).abs() < 1e-9)
+            .map(|row| row.nees9)
+            .collect();
+        let mean = s.iter().sum::<f64>() / s.len() as f64;
+        let g = run(&gps_circle(seed));
+        let mut sc = Scenario::new(Trajectory::test_hover(), 20.0, seed);
+        sc.mocap_hz = Some(100.0);
+        sc.mocap_dropout = Some((8.0, 13.0));
+        let d = run(&sc);
+        let ratio = d
+            .rows
+            .iter()
+            .filter(|x| x.t >= 8.0 && x.t < 13.0)
+            .flat_map(|x| (0..3).map(move |i| x.ep[i].abs() / x.sig_p[i]))
+            .fold(0.0, f64::max);
+        let after = d
+            .rows
+            .iter()
+            .filter(|x| x.t >= 14.0)
+            .map(|x| x.ep.norm())
+            .fold(0.0, f64::max);
+        // Mean per-axis normalised squared error during the dropout (≈ 1 if
+        // the dropout covariance is honest).
+        let nz: Vec<f64> = d
+            .rows
+            .iter()
+            .filter(|x| x.t >= 8.0 && x.t < 13.0)
+            .flat_map(|x| (0..3).map(move |i| (x.ep[i] / x.sig_p[i]).powi(2)))
+            .collect();
+        let nz_mean = nz.iter().sum::<f64>() / nz.len() as f64;
+        eprintln!(
+            "seed {seed}: NEES9 {mean:.2}, mocap pos RMS {:.3} mm att {:.4} deg, gated {}; GPS RMS {:.3} m; dropout max|e|/σ {ratio:.2}, mean (e/σ)² {nz_mean:.2}, after 1 s {:.2} mm",
+            r.rms_pos(5.0) * 1e3,
+            r.rms_att_deg(5.0),
+            r.ukf.stats().mocap.rejected_gate,
+            g.rms_pos(10.0),
+            after * 1e3
+        );
+    }
 }
