@@ -20,3 +20,4 @@ pub use ukf::{
     ImuNoiseConfig, InitConfig, MeasOutcome, MocapConfig, NominalState, RecoveryReport, Sensor,
     SensorCounters, Ukf, UkfConfig, UkfCore, UpdateReport,
 };
+pub mod mocap;
