@@ -221,7 +221,11 @@ pub fn validate_command(cmd: &CommandKind) -> Result<(), String> {
 
 impl Onboard {
     pub fn new(scenario: &Scenario, entry: &VehicleEntry, params: MultirotorParams) -> Result<Self, OnboardError> {
-        let gains = Se3Gains::default();
+        // The rotor-drag feed-forward models the same physics the plant simulates.
+        let gains = Se3Gains {
+            drag_feedforward: scenario.sim.aero,
+            ..Se3Gains::default()
+        };
         let controller = Se3Controller::new(&params, gains)?;
         let estimator = match entry.estimator {
             EstimatorKind::Truth => Estimator::Truth(None),
@@ -281,11 +285,12 @@ impl Onboard {
                 self.p_var = Vector3::zeros();
             }
             Estimator::Mocap(est) => {
-                // merge IMU and mocap samples in time order
+                // merge IMU and mocap samples in time order; at equal stamps
+                // propagate first, so the update applies to the state at its time
                 let (mut i, mut m) = (0, 0);
                 while i < frame.imu.len() || m < frame.mocap.len() {
                     let take_mocap = m < frame.mocap.len()
-                        && (i >= frame.imu.len() || frame.mocap[m].t <= frame.imu[i].t);
+                        && (i >= frame.imu.len() || frame.mocap[m].t < frame.imu[i].t);
                     if take_mocap {
                         est.mocap(&frame.mocap[m]);
                         m += 1;

@@ -216,7 +216,7 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
                 if !st.success() {
                     fail = Some(format!("plant failed ({})", children::describe(&st)));
                 }
-            } else if !st.success() || !fleet.procs[0].status.is_some() {
+            } else if !st.success() {
                 fail = Some(format!(
                     "{} exited early ({})\n  last log lines of {}:\n    {}",
                     p.name,

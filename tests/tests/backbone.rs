@@ -90,18 +90,22 @@ fn lockstep_runs_are_reproducible() {
 
 #[test]
 fn open_loop_hover_stays_put() {
+    // hover: 4 k_eta Ω² = m g for the crazyflie file (m 0.03 kg, k_eta 2.3e-8)
+    let w = (0.03_f64 * 9.81 / (4.0 * 2.3e-8)).sqrt();
+    let speeds = format!("{w:.12},{w:.12},{w:.12},{w:.12}");
+    let initial = format!(r#"{{"x":[0,0,1],"v":[0,0,0],"q_wxyz":[1,0,0,0],"w":[0,0,0],"rotor_speeds":[{speeds}]}}"#);
     let out = Command::new(bin("swarm-plant"))
         .args(["open-loop", "--vehicle", "crazyflie", "--aero", "off", "--motor-lag", "off"])
-        .args(["--duration", "1.0", "--rotor-speeds", "1788.5438,1788.5438,1788.5438,1788.5438"])
-        .args(["--initial", r#"{"x":[0,0,1],"v":[0,0,0],"q_wxyz":[1,0,0,0],"w":[0,0,0],"rotor_speeds":[1788.5438,1788.5438,1788.5438,1788.5438]}"#])
+        .args(["--duration", "1.0", "--rotor-speeds", &speeds])
+        .args(["--initial", &initial])
         .arg("--json")
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!((f(&v["t"]) - 1.0).abs() < 1e-9);
-    // exact hover speed is sqrt(m g / 4 k_eta) = 1788.5438...; 1e-4 rad/s off gives < 1e-5 m
-    assert!((f(&v["x"][2]) - 1.0).abs() < 1e-5, "{v}");
+    assert!((f(&v["x"][2]) - 1.0).abs() < 1e-9, "{v}");
+    assert!(f(&v["v"][2]).abs() < 1e-9, "{v}");
     assert!(f(&v["x"][0]).abs() < 1e-9 && f(&v["x"][1]).abs() < 1e-9, "{v}");
 }
 
