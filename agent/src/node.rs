@@ -20,9 +20,11 @@ use swarm_proto::{encode, DecodeStats, SCHEMA_VERSION};
 use tokio::sync::mpsc;
 use zenoh::qos::CongestionControl;
 use zenoh::sample::SampleKind;
+use zenoh::Wait;
 
-/// State is published every this many seconds of simulation time.
-const STATE_PERIOD_S: f64 = 0.02;
+/// State is published every this many seconds of simulation time (25 Hz;
+/// the CONTRACT asks for at least 20 Hz).
+const STATE_PERIOD_S: f64 = 0.04;
 
 #[derive(clap::Parser, Debug)]
 #[command(name = "swarm-agent", version, about = "One robot of the swarm: estimation and control over Zenoh")]
@@ -41,9 +43,20 @@ pub struct AgentArgs {
 }
 
 enum Input {
-    Frame(Vec<u8>),
     Command(String, Vec<u8>),
     PlantAlive(bool),
+    /// The first sensor frame was answered (stop sending `join`).
+    Joined,
+    Fatal(String),
+}
+
+/// What the sensor-frame callback owns: the onboard software and its outputs.
+struct Tick {
+    onboard: Onboard,
+    stats: DecodeStats,
+    joined: bool,
+    next_state_t: f64,
+    ticks: u64,
 }
 
 pub async fn run(args: AgentArgs) -> Result<()> {
@@ -58,21 +71,12 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         other => bail!("agent {}: vehicle kind of '{}' is not supported by this agent", args.id, other.name()),
     };
     let vehicle_name = params.name.clone();
-    let mut onboard = Onboard::new(&scenario, &entry, params).context("building the onboard software")?;
+    let onboard = Onboard::new(&scenario, &entry, params).context("building the onboard software")?;
 
     let keys = args.net.keys()?;
     let session = args.net.open(&format!("agent-{}", args.id)).await?;
     let (tx, mut rx) = mpsc::unbounded_channel::<Input>();
 
-    let sensors_key = keys.agent_sensors(args.id);
-    let t1 = tx.clone();
-    let _sensors = session
-        .declare_subscriber(&sensors_key)
-        .callback(move |s| {
-            let _ = t1.send(Input::Frame(s.payload().to_bytes().into_owned()));
-        })
-        .await
-        .map_err(|e| anyhow!("subscribing {sensors_key}: {e}"))?;
     let mut command_subs = Vec::new();
     for key in [keys.agent_command(args.id), keys.broadcast_command()] {
         let t2 = tx.clone();
@@ -108,6 +112,63 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         .declare_publisher(keys.agent_state(args.id))
         .await
         .map_err(|e| anyhow!("declaring the state publisher: {e}"))?;
+    let actuators = std::sync::Arc::new(actuators);
+    let state_pub = std::sync::Arc::new(state_pub);
+
+    // The tick runs in the subscriber callback: decode, step, publish. It is
+    // a few tens of µs of pure computation, and saves a thread hand-off on
+    // the lockstep's critical path.
+    let sensors_key = keys.agent_sensors(args.id);
+    let tick = std::sync::Arc::new(std::sync::Mutex::new(Tick {
+        onboard,
+        stats: DecodeStats::default(),
+        joined: false,
+        next_state_t: f64::NEG_INFINITY,
+        ticks: 0,
+    }));
+    let (t1, tick1, act1, st1, key1, id) =
+        (tx.clone(), tick.clone(), actuators.clone(), state_pub.clone(), sensors_key.clone(), args.id);
+    let _sensors = session
+        .declare_subscriber(&sensors_key)
+        .callback(move |s| {
+            let Ok(mut g) = tick1.lock() else { return };
+            let bytes = s.payload().to_bytes();
+            let Some(frame) = g.stats.decode::<SensorFrame>(&key1, &bytes) else { return };
+            if frame.id != id || !frame.t.is_finite() || !(frame.dt > 0.0) {
+                g.stats.record(&key1, &"frame for another id or with bad time");
+                return;
+            }
+            g.ticks += 1;
+            let out = g.onboard.step(&frame);
+            let msg = AgentToPlant::Actuators(Actuators {
+                schema: SCHEMA_VERSION,
+                id,
+                tick: frame.tick,
+                command: out.command,
+                telemetry: out.telemetry,
+            });
+            let sent = encode(&msg)
+                .map_err(|e| e.to_string())
+                .and_then(|b| act1.put(b).wait().map_err(|e| e.to_string()));
+            if let Err(e) = sent {
+                let _ = t1.send(Input::Fatal(format!("sending actuators: {e}")));
+                return;
+            }
+            if !g.joined {
+                g.joined = true;
+                let _ = t1.send(Input::Joined);
+            }
+            if frame.t >= g.next_state_t {
+                g.next_state_t = frame.t + STATE_PERIOD_S - 1e-9;
+                if let Some(st) = out.state {
+                    if let Ok(b) = encode(&st) {
+                        let _ = st1.put(b).wait();
+                    }
+                }
+            }
+        })
+        .await
+        .map_err(|e| anyhow!("subscribing {sensors_key}: {e}"))?;
     let _token = session
         .liveliness()
         .declare_token(keys.agent_alive(args.id))
@@ -120,14 +181,12 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         id: args.id,
         vehicle: vehicle_name.clone(),
     }))?;
-    let mut stats = DecodeStats::default();
     let mut joined = false;
     let mut plant_seen = false;
-    let mut next_state_t = f64::NEG_INFINITY;
     let mut join_timer = tokio::time::interval(Duration::from_millis(100));
     let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
         .context("installing the SIGTERM handler")?;
-    let mut ticks: u64 = 0;
+    let mut failure = None;
 
     loop {
         tokio::select! {
@@ -139,33 +198,12 @@ pub async fn run(args: AgentArgs) -> Result<()> {
             input = rx.recv() => {
                 let Some(input) = input else { break };
                 match input {
-                    Input::Frame(bytes) => {
-                        let Some(frame) = stats.decode::<SensorFrame>(&sensors_key, &bytes) else { continue };
-                        if frame.id != args.id || !frame.t.is_finite() || !(frame.dt > 0.0) {
-                            stats.record(&sensors_key, &"frame for another id or with bad time");
-                            continue;
-                        }
-                        joined = true;
-                        ticks += 1;
-                        let out = onboard.step(&frame);
-                        let msg = AgentToPlant::Actuators(Actuators {
-                            schema: SCHEMA_VERSION,
-                            id: args.id,
-                            tick: frame.tick,
-                            command: out.command,
-                            telemetry: out.telemetry,
-                        });
-                        actuators.put(encode(&msg)?).await.map_err(|e| anyhow!("sending actuators: {e}"))?;
-                        if frame.t >= next_state_t {
-                            next_state_t = frame.t + STATE_PERIOD_S - 1e-9;
-                            if let Some(st) = out.state {
-                                state_pub.put(encode(&st)?).await.map_err(|e| anyhow!("publishing state: {e}"))?;
-                            }
-                        }
-                    }
+                    Input::Joined => joined = true,
+                    Input::Fatal(e) => { failure = Some(e); break; }
                     Input::Command(key, bytes) => {
-                        if let Some(cmd) = stats.decode::<AgentCommand>(&key, &bytes) {
-                            if let Err(e) = onboard.command(cmd.at_t, cmd.command) {
+                        let Ok(mut g) = tick.lock() else { break };
+                        if let Some(cmd) = g.stats.decode::<AgentCommand>(&key, &bytes) {
+                            if let Err(e) = g.onboard.command(cmd.at_t, cmd.command) {
                                 tracing::warn!(key, reason = %e, "command rejected");
                             }
                         }
@@ -174,6 +212,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
                         if alive {
                             plant_seen = true;
                         } else if plant_seen {
+                            let ticks = tick.lock().map(|g| g.ticks).unwrap_or(0);
                             tracing::info!(ticks, "plant left: run over");
                             break;
                         }
@@ -182,10 +221,16 @@ pub async fn run(args: AgentArgs) -> Result<()> {
             }
         }
     }
-    if stats.total() > 0 {
-        tracing::warn!(dropped = stats.total(), "malformed messages dropped");
+    drop(_sensors);
+    if let Ok(g) = tick.lock() {
+        if g.stats.total() > 0 {
+            tracing::warn!(dropped = g.stats.total(), "malformed messages dropped");
+        }
     }
     drop(_token);
     session.close().await.map_err(|e| anyhow!("closing session: {e}"))?;
-    Ok(())
+    match failure {
+        Some(e) => bail!(e),
+        None => Ok(()),
+    }
 }
