@@ -9,10 +9,10 @@
 
 pub mod control;
 pub mod estimation;
-pub mod planning;
-pub mod onboard;
-pub mod reference;
 pub mod formation;
 pub mod ground;
 #[cfg(feature = "runtime")]
 pub mod node;
+pub mod onboard;
+pub mod planning;
+pub mod reference;

@@ -27,7 +27,11 @@ use zenoh::Wait;
 const STATE_PERIOD_S: f64 = 0.04;
 
 #[derive(clap::Parser, Debug)]
-#[command(name = "swarm-agent", version, about = "One robot of the swarm: estimation and control over Zenoh")]
+#[command(
+    name = "swarm-agent",
+    version,
+    about = "One robot of the swarm: estimation and control over Zenoh"
+)]
 pub struct AgentArgs {
     #[command(flatten)]
     pub net: NetArgs,
@@ -63,15 +67,26 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     let scenario = Scenario::load(&args.scenario)?;
     let entry = scenario
         .vehicle(args.id)
-        .ok_or_else(|| anyhow!("vehicle id {} is not in scenario {}", args.id, args.scenario.display()))?
+        .ok_or_else(|| {
+            anyhow!(
+                "vehicle id {} is not in scenario {}",
+                args.id,
+                args.scenario.display()
+            )
+        })?
         .clone();
     let dir = args.vehicles.clone().unwrap_or_else(default_vehicle_dir);
     let params = match VehicleSpec::resolve(&entry.vehicle, &dir)? {
         VehicleSpec::Multirotor(m) => m,
-        other => bail!("agent {}: vehicle kind of '{}' is not supported by this agent", args.id, other.name()),
+        other => bail!(
+            "agent {}: vehicle kind of '{}' is not supported by this agent",
+            args.id,
+            other.name()
+        ),
     };
     let vehicle_name = params.name.clone();
-    let onboard = Onboard::new(&scenario, &entry, params).context("building the onboard software")?;
+    let onboard =
+        Onboard::new(&scenario, &entry, params).context("building the onboard software")?;
 
     let keys = args.net.keys()?;
     let session = args.net.open(&format!("agent-{}", args.id)).await?;
@@ -85,7 +100,10 @@ pub async fn run(args: AgentArgs) -> Result<()> {
             session
                 .declare_subscriber(&key)
                 .callback(move |s| {
-                    let _ = t2.send(Input::Command(k2.clone(), s.payload().to_bytes().into_owned()));
+                    let _ = t2.send(Input::Command(
+                        k2.clone(),
+                        s.payload().to_bytes().into_owned(),
+                    ));
                 })
                 .await
                 .map_err(|e| anyhow!("subscribing {key}: {e}"))?,
@@ -126,16 +144,25 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         next_state_t: f64::NEG_INFINITY,
         ticks: 0,
     }));
-    let (t1, tick1, act1, st1, key1, id) =
-        (tx.clone(), tick.clone(), actuators.clone(), state_pub.clone(), sensors_key.clone(), args.id);
+    let (t1, tick1, act1, st1, key1, id) = (
+        tx.clone(),
+        tick.clone(),
+        actuators.clone(),
+        state_pub.clone(),
+        sensors_key.clone(),
+        args.id,
+    );
     let _sensors = session
         .declare_subscriber(&sensors_key)
         .callback(move |s| {
             let Ok(mut g) = tick1.lock() else { return };
             let bytes = s.payload().to_bytes();
-            let Some(frame) = g.stats.decode::<SensorFrame>(&key1, &bytes) else { return };
+            let Some(frame) = g.stats.decode::<SensorFrame>(&key1, &bytes) else {
+                return;
+            };
             if frame.id != id || !frame.t.is_finite() || !(frame.dt > 0.0) {
-                g.stats.record(&key1, &"frame for another id or with bad time");
+                g.stats
+                    .record(&key1, &"frame for another id or with bad time");
                 return;
             }
             g.ticks += 1;
@@ -228,7 +255,10 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         }
     }
     drop(_token);
-    session.close().await.map_err(|e| anyhow!("closing session: {e}"))?;
+    session
+        .close()
+        .await
+        .map_err(|e| anyhow!("closing session: {e}"))?;
     match failure {
         Some(e) => bail!(e),
         None => Ok(()),

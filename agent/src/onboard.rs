@@ -220,7 +220,11 @@ pub fn validate_command(cmd: &CommandKind) -> Result<(), String> {
 }
 
 impl Onboard {
-    pub fn new(scenario: &Scenario, entry: &VehicleEntry, params: MultirotorParams) -> Result<Self, OnboardError> {
+    pub fn new(
+        scenario: &Scenario,
+        entry: &VehicleEntry,
+        params: MultirotorParams,
+    ) -> Result<Self, OnboardError> {
         // The rotor-drag feed-forward models the same physics the plant simulates.
         let gains = Se3Gains {
             drag_feedforward: scenario.sim.aero,
@@ -350,7 +354,8 @@ impl Onboard {
                 }
                 let (p, yaw) = self.here();
                 let target = p + Vector3::new(0.0, 0.0, height_m);
-                self.reference = Reference::Trajectory(Trajectory::line(t, p, target, yaw, duration_s));
+                self.reference =
+                    Reference::Trajectory(Trajectory::line(t, p, target, yaw, duration_s));
                 // the rotors are stopped on the ground: restart the motor model from rest
                 self.controller.motor_lag().reset([0.0; 4]);
                 self.mode = Mode::Takeoff;
@@ -360,19 +365,24 @@ impl Onboard {
                     return;
                 }
                 let target = Vector3::new(p0.x, p0.y, -LAND_TARGET_BELOW_GROUND_M);
-                self.reference = Reference::Trajectory(Trajectory::line(t, p0, target, yaw0, duration_s));
+                self.reference =
+                    Reference::Trajectory(Trajectory::line(t, p0, target, yaw0, duration_s));
                 self.mode = Mode::Land;
             }
             _ if !airborne => {
                 self.rejected_commands += 1;
-                tracing::warn!(id = self.id, "command ignored while landed (take off first)");
+                tracing::warn!(
+                    id = self.id,
+                    "command ignored while landed (take off first)"
+                );
             }
             CommandKind::Hover => {
                 self.reference = Reference::Hold(FlatOutputs::hold(p0, yaw0));
                 self.mode = Mode::Hover;
             }
             CommandKind::GoTo { p, yaw, duration_s } => {
-                self.reference = Reference::Trajectory(Trajectory::line(t, p0, p.into(), yaw, duration_s));
+                self.reference =
+                    Reference::Trajectory(Trajectory::line(t, p0, p.into(), yaw, duration_s));
                 self.mode = Mode::Track;
             }
             CommandKind::FollowTrajectory { trajectory } => {
@@ -386,8 +396,14 @@ impl Onboard {
                 laps,
                 ramp_s,
             } => {
-                self.reference =
-                    Reference::Periodic(Periodic::circle(t, center.into(), radius_m, period_s, laps, ramp_s));
+                self.reference = Reference::Periodic(Periodic::circle(
+                    t,
+                    center.into(),
+                    radius_m,
+                    period_s,
+                    laps,
+                    ramp_s,
+                ));
                 self.mode = Mode::Track;
             }
             CommandKind::FigureEight {
@@ -445,7 +461,9 @@ impl Onboard {
         self.advance_mode(t);
         let reference = self.reference.eval(t);
         let speeds = match (&self.last_estimate, &reference) {
-            (Some(est), Some(r)) if est.is_finite() => self.controller.update(est, r, frame.dt).rotor_speeds,
+            (Some(est), Some(r)) if est.is_finite() => {
+                self.controller.update(est, r, frame.dt).rotor_speeds
+            }
             _ => [0.0; 4],
         };
         let est = self.last_estimate;

@@ -75,7 +75,14 @@ fn phase(t: f64, len: f64, ramp: f64) -> [f64; 5] {
 
 impl Periodic {
     /// Horizontal circle starting at `center + (r, 0, 0)`, counter-clockwise.
-    pub fn circle(t0_s: f64, center: Vector3<f64>, radius_m: f64, period_s: f64, laps: f64, ramp_s: f64) -> Self {
+    pub fn circle(
+        t0_s: f64,
+        center: Vector3<f64>,
+        radius_m: f64,
+        period_s: f64,
+        laps: f64,
+        ramp_s: f64,
+    ) -> Self {
         let w = std::f64::consts::TAU / period_s;
         let h = |phase_rad| Harmonic {
             amplitude_m: radius_m,
@@ -93,7 +100,14 @@ impl Periodic {
     }
 
     /// Figure eight `x = a sin(ωs)`, `y = b sin(2ωs)` about `center`, starting at the centre.
-    pub fn figure_eight(t0_s: f64, center: Vector3<f64>, size_m: [f64; 2], period_s: f64, laps: f64, ramp_s: f64) -> Self {
+    pub fn figure_eight(
+        t0_s: f64,
+        center: Vector3<f64>,
+        size_m: [f64; 2],
+        period_s: f64,
+        laps: f64,
+        ramp_s: f64,
+    ) -> Self {
         let w = std::f64::consts::TAU / period_s;
         Self {
             t0_s,

@@ -4,7 +4,10 @@ use swarm_coordinator::service::{run, CoordinatorArgs};
 fn main() {
     swarm_net::init_logging();
     let args = CoordinatorArgs::parse();
-    let rt = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
+    let rt = match tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+    {
         Ok(rt) => rt,
         Err(e) => {
             eprintln!("error: cannot start the tokio runtime: {e}");

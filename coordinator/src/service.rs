@@ -11,7 +11,11 @@ use swarm_proto::coordinator::Health;
 use swarm_proto::{encode, SCHEMA_VERSION};
 
 #[derive(clap::Parser, Debug)]
-#[command(name = "swarm-coordinator", version, about = "The swarm's optional coordinator (health query)")]
+#[command(
+    name = "swarm-coordinator",
+    version,
+    about = "The swarm's optional coordinator (health query)"
+)]
 pub struct CoordinatorArgs {
     #[command(flatten)]
     pub net: NetArgs,
@@ -57,6 +61,9 @@ pub async fn run(args: CoordinatorArgs) -> Result<()> {
         _ = sigterm.recv() => {}
     }
     tracing::info!("coordinator stopping");
-    session.close().await.map_err(|e| anyhow!("closing session: {e}"))?;
+    session
+        .close()
+        .await
+        .map_err(|e| anyhow!("closing session: {e}"))?;
     Ok(())
 }

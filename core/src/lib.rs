@@ -8,8 +8,8 @@
 //! Nothing here does I/O except the explicit `load` functions that read a
 //! file the caller names.
 
-pub mod scenario;
 pub mod diff_drive;
+pub mod scenario;
 pub mod so3;
 pub mod vehicle;
 

@@ -421,7 +421,11 @@ impl Scenario {
         }
         for (name, rate, on) in [
             ("imu", self.sensors.imu.rate_hz, true),
-            ("mocap", self.sensors.mocap.rate_hz, self.sensors.mocap.enabled),
+            (
+                "mocap",
+                self.sensors.mocap.rate_hz,
+                self.sensors.mocap.enabled,
+            ),
             ("gps", self.sensors.gps.rate_hz, self.sensors.gps.enabled),
             ("baro", self.sensors.baro.rate_hz, self.sensors.baro.enabled),
         ] {
@@ -452,7 +456,9 @@ impl Scenario {
             }
             if let AgentSelector::Named(s) = &m.agents {
                 if s != "all" {
-                    return bad(format!("mission[{i}].agents must be \"all\" or a list of ids"));
+                    return bad(format!(
+                        "mission[{i}].agents must be \"all\" or a list of ids"
+                    ));
                 }
             }
             if let AgentSelector::Ids(list) = &m.agents {
@@ -514,12 +520,18 @@ action = { type = "go_to", p = [1.0, 0.0, 0.0], duration_s = 2.0, relative = tru
             .unwrap_err()
             .to_string();
         assert!(e.contains("t.toml") && e.contains("line"), "{e}");
-        let e = Scenario::from_toml(&MIN.replace("first_id = 10", "first_id = 0"), Path::new("t.toml"))
-            .unwrap_err()
-            .to_string();
+        let e = Scenario::from_toml(
+            &MIN.replace("first_id = 10", "first_id = 0"),
+            Path::new("t.toml"),
+        )
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("appears twice"), "{e}");
         let e = Scenario::from_toml(
-            &MIN.replace("duration_s = 5.0", "duration_s = 5.0\n[sim]\ncontrol_hz = 300.0"),
+            &MIN.replace(
+                "duration_s = 5.0",
+                "duration_s = 5.0\n[sim]\ncontrol_hz = 300.0",
+            ),
             Path::new("t.toml"),
         )
         .unwrap_err()

@@ -240,7 +240,9 @@ mod tests {
         let d = 0.043 * std::f64::consts::FRAC_1_SQRT_2;
         let expect = [[d, d], [d, -d], [-d, -d], [-d, d]];
         for (r, e) in cf.rotors.iter().zip(expect) {
-            assert!((r.position_m[0] - e[0]).abs() < 1e-12 && (r.position_m[1] - e[1]).abs() < 1e-12);
+            assert!(
+                (r.position_m[0] - e[0]).abs() < 1e-12 && (r.position_m[1] - e[1]).abs() < 1e-12
+            );
         }
         let dirs: Vec<f64> = cf.rotors.iter().map(|r| r.direction).collect();
         assert_eq!(dirs, vec![1.0, -1.0, 1.0, -1.0]);

@@ -17,7 +17,12 @@ fn pct(v: &mut [f64]) -> (f64, f64) {
 }
 
 /// Write a hover scenario with `n` crazyflies on a 1 m grid.
-fn hover_scenario(n: usize, duration_s: f64, control_hz: f64, dir: &std::path::Path) -> Result<PathBuf> {
+fn hover_scenario(
+    n: usize,
+    duration_s: f64,
+    control_hz: f64,
+    dir: &std::path::Path,
+) -> Result<PathBuf> {
     let cols = (n as f64).sqrt().ceil() as usize;
     let text = format!(
         "name = \"bench-{n}\"\nduration_s = {duration_s}\n[sim]\ncontrol_hz = {control_hz}\n\
@@ -75,7 +80,10 @@ async fn ping_pong(ns: &str, endpoint: &str, count: usize) -> Result<Vec<f64>> {
     let mut out = Vec::with_capacity(count);
     for k in 0..count + 100 {
         let t0 = Instant::now();
-        ping_pub.put(payload.clone()).await.map_err(|e| anyhow!("{e}"))?;
+        ping_pub
+            .put(payload.clone())
+            .await
+            .map_err(|e| anyhow!("{e}"))?;
         tokio::time::timeout(Duration::from_secs(2), pong_sub.recv_async())
             .await
             .context("ping-pong timed out")?
@@ -104,7 +112,10 @@ pub async fn lockstep(b: LockstepBench) -> Result<String> {
     let mut rows = Vec::new();
     for &n in &b.agents {
         let scenario = hover_scenario(n, b.duration_s, b.control_hz, &dir)?;
-        eprintln!("lockstep bench: {n} agents, {} s at {} Hz ...", b.duration_s, b.control_hz);
+        eprintln!(
+            "lockstep bench: {n} agents, {} s at {} Hz ...",
+            b.duration_s, b.control_hz
+        );
         let mut net = b.net.clone();
         if net.listen.is_empty() {
             net.listen.push(launcher::DEFAULT_LISTEN.into());
@@ -133,8 +144,12 @@ pub async fn lockstep(b: LockstepBench) -> Result<String> {
             r.summary.sim_time_s,
             r.summary.wall_time_s,
             r.summary.realtime_factor,
-            lat.as_ref().map(|l| format!("{:.0}", l.p50)).unwrap_or("-".into()),
-            lat.as_ref().map(|l| format!("{:.0}", l.p99)).unwrap_or("-".into()),
+            lat.as_ref()
+                .map(|l| format!("{:.0}", l.p50))
+                .unwrap_or("-".into()),
+            lat.as_ref()
+                .map(|l| format!("{:.0}", l.p99))
+                .unwrap_or("-".into()),
             pp50,
             pp99,
             r.summary.missed_ticks

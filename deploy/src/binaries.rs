@@ -17,7 +17,9 @@ fn cargo_profile_dir() -> Option<(PathBuf, String)> {
     let exe = std::env::current_exe().ok()?;
     let dir = exe.parent()?.to_path_buf();
     let profile = dir.file_name()?.to_str()?.to_string();
-    let workspace = Path::new(env!("CARGO_MANIFEST_DIR")).parent()?.to_path_buf();
+    let workspace = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()?
+        .to_path_buf();
     if !workspace.join("Cargo.toml").exists() {
         return None;
     }
@@ -44,7 +46,14 @@ pub fn ensure_built(skip: bool) -> Result<()> {
     let status = Command::new(cargo)
         .current_dir(&workspace)
         .args(["build", "--profile", &profile, "--quiet"])
-        .args(["-p", "swarm-plant", "-p", "swarm-agent", "-p", "swarm-coordinator"])
+        .args([
+            "-p",
+            "swarm-plant",
+            "-p",
+            "swarm-agent",
+            "-p",
+            "swarm-coordinator",
+        ])
         .status()
         .context("running cargo build for the swarm binaries")?;
     if !status.success() {

@@ -22,7 +22,13 @@ pub struct Proc {
 }
 
 /// Spawn `bin args...` with stderr to `log`; stdout piped if `capture_stdout`.
-pub fn spawn(name: &str, bin: &Path, args: &[String], log: &Path, capture_stdout: bool) -> Result<Proc> {
+pub fn spawn(
+    name: &str,
+    bin: &Path,
+    args: &[String],
+    log: &Path,
+    capture_stdout: bool,
+) -> Result<Proc> {
     let log_file = File::create(log).with_context(|| format!("creating {}", log.display()))?;
     let mut cmd = Command::new(bin);
     cmd.args(args)

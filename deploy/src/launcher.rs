@@ -78,7 +78,9 @@ fn make_run_dir(root: &Path, name: &str) -> Result<PathBuf> {
 
 /// The endpoint children connect to for a router listening on `listen`.
 fn connect_endpoint_for(listen: &str) -> String {
-    listen.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]")
+    listen
+        .replace("0.0.0.0", "127.0.0.1")
+        .replace("[::]", "[::1]")
 }
 
 pub async fn run(opts: RunOptions) -> Result<RunResult> {
@@ -153,7 +155,13 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
     plant_args.extend(["--rate".into(), opts.rate.clone()]);
     plant_args.extend(["--out".into(), run_dir.display().to_string()]);
     plant_args.extend(base.iter().cloned());
-    let mut plant = children::spawn("plant", &plant_bin, &plant_args, &run_dir.join("plant.log"), true)?;
+    let mut plant = children::spawn(
+        "plant",
+        &plant_bin,
+        &plant_args,
+        &run_dir.join("plant.log"),
+        true,
+    )?;
     let mut plant_stdout = plant
         .child
         .stdout
@@ -192,7 +200,11 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
     }
     eprintln!(
         "spawned plant, {}{} agents ({} s of simulation, rate {})",
-        if opts.no_coordinator { "" } else { "coordinator, " },
+        if opts.no_coordinator {
+            ""
+        } else {
+            "coordinator, "
+        },
         scenario.vehicles.len(),
         scenario.duration_s,
         opts.rate
@@ -244,7 +256,10 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
                     c.t / wall.max(1e-9)
                 );
             } else {
-                eprintln!("  waiting for the plant to start ({:.0} s)", started.elapsed().as_secs_f64());
+                eprintln!(
+                    "  waiting for the plant to start ({:.0} s)",
+                    started.elapsed().as_secs_f64()
+                );
             }
         }
     };
@@ -275,7 +290,12 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
         .lines()
         .rev()
         .find(|l| l.trim_start().starts_with('{'))
-        .ok_or_else(|| anyhow!("the plant printed no report (see {})", run_dir.join("plant.log").display()))?;
+        .ok_or_else(|| {
+            anyhow!(
+                "the plant printed no report (see {})",
+                run_dir.join("plant.log").display()
+            )
+        })?;
     let report: PlantReport = serde_json::from_str(last).context("parsing the plant's report")?;
 
     let mut summary = Summary::from_report(
@@ -292,7 +312,10 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
             eprintln!(
                 "{} ended with {} — last log lines:\n    {}",
                 p.name,
-                p.status.as_ref().map(children::describe).unwrap_or_default(),
+                p.status
+                    .as_ref()
+                    .map(children::describe)
+                    .unwrap_or_default(),
                 p.last_log_lines(8).join("\n    ")
             );
         }

@@ -13,7 +13,11 @@ use std::path::{Path, PathBuf};
 use swarm_net::NetArgs;
 
 #[derive(Parser, Debug)]
-#[command(name = "swarm", version, about = "Launch and operate a simulated robot swarm over Zenoh")]
+#[command(
+    name = "swarm",
+    version,
+    about = "Launch and operate a simulated robot swarm over Zenoh"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Cmd,
@@ -106,12 +110,19 @@ fn resolve_scenario(s: &str) -> Result<PathBuf> {
     let mut names: Vec<String> = std::fs::read_dir(scenarios_dir())
         .map(|d| {
             d.filter_map(|e| e.ok())
-                .filter_map(|e| e.path().file_stem().map(|s| s.to_string_lossy().to_string()))
+                .filter_map(|e| {
+                    e.path()
+                        .file_stem()
+                        .map(|s| s.to_string_lossy().to_string())
+                })
                 .collect()
         })
         .unwrap_or_default();
     names.sort();
-    bail!("no scenario '{s}' (not a file; shipped scenarios: {})", names.join(", "))
+    bail!(
+        "no scenario '{s}' (not a file; shipped scenarios: {})",
+        names.join(", ")
+    )
 }
 
 fn fmt(x: Option<f64>, scale: f64, digits: usize) -> String {
@@ -158,7 +169,10 @@ async fn run_and_report(scenario: PathBuf, agents: Option<usize>, run: RunArgs) 
 fn main() {
     swarm_net::init_logging();
     let cli = Cli::parse();
-    let rt = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
+    let rt = match tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+    {
         Ok(rt) => rt,
         Err(e) => {
             eprintln!("error: cannot start the tokio runtime: {e}");

@@ -42,23 +42,38 @@ struct Track {
 }
 
 fn read_tracks(csv: &Path) -> Result<BTreeMap<u32, Track>> {
-    let text = std::fs::read_to_string(csv).with_context(|| format!("reading {}", csv.display()))?;
+    let text =
+        std::fs::read_to_string(csv).with_context(|| format!("reading {}", csv.display()))?;
     let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().ok_or_else(|| anyhow!("empty telemetry"))?.split(',').collect();
+    let header: Vec<&str> = lines
+        .next()
+        .ok_or_else(|| anyhow!("empty telemetry"))?
+        .split(',')
+        .collect();
     let col = |name: &str| {
         header
             .iter()
             .position(|h| *h == name)
             .ok_or_else(|| anyhow!("telemetry has no column {name}"))
     };
-    let (ci, cx, cy, cz, crx, cry, crz) = (col("id")?, col("x")?, col("y")?, col("z")?, col("rx")?, col("ry")?, col("rz")?);
+    let (ci, cx, cy, cz, crx, cry, crz) = (
+        col("id")?,
+        col("x")?,
+        col("y")?,
+        col("z")?,
+        col("rx")?,
+        col("ry")?,
+        col("rz")?,
+    );
     let mut tracks: BTreeMap<u32, Track> = BTreeMap::new();
     for line in lines {
         let f: Vec<&str> = line.split(',').collect();
         if f.len() < header.len() {
             continue;
         }
-        let Ok(id) = f[ci].parse::<u32>() else { continue };
+        let Ok(id) = f[ci].parse::<u32>() else {
+            continue;
+        };
         let num = |i: usize| f[i].parse::<f64>().ok().filter(|v| v.is_finite());
         let t = tracks.entry(id).or_default();
         if let (Some(x), Some(y), Some(z)) = (num(cx), num(cy), num(cz)) {
@@ -91,19 +106,38 @@ pub fn plot_paths(telemetry: &Path, png: &Path, title: &str) -> Result<()> {
     let root = BitMapBackend::new(png, (1400, 700)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
     let root = if labels {
-        root.titled(&format!("{title}: paths (thick = truth, thin = reference)"), ("sans-serif", 22))
-            .map_err(|e| anyhow!("{e}"))?
+        root.titled(
+            &format!("{title}: paths (thick = truth, thin = reference)"),
+            ("sans-serif", 22),
+        )
+        .map_err(|e| anyhow!("{e}"))?
     } else {
         root
     };
     let panels = root.split_evenly((1, 2));
-    let all = || tracks.values().flat_map(|t| t.truth.iter().chain(t.reference.iter()));
+    let all = || {
+        tracks
+            .values()
+            .flat_map(|t| t.truth.iter().chain(t.reference.iter()))
+    };
     let (x0, x1) = range(all().map(|p| p.0));
     let (y0, y1) = range(all().map(|p| p.1));
     let (z0, z1) = range(all().map(|p| p.2));
-    let views: [(&str, (f64, f64), (f64, f64), fn(&(f64, f64, f64)) -> (f64, f64)); 2] = [
-        ("top view: x [m] / y [m]", (x0, x1), (y0, y1), |p| (p.0, p.1)),
-        ("side view: x [m] / z [m]", (x0, x1), (z0.min(0.0), z1), |p| (p.0, p.2)),
+    let views: [(
+        &str,
+        (f64, f64),
+        (f64, f64),
+        fn(&(f64, f64, f64)) -> (f64, f64),
+    ); 2] = [
+        ("top view: x [m] / y [m]", (x0, x1), (y0, y1), |p| {
+            (p.0, p.1)
+        }),
+        (
+            "side view: x [m] / z [m]",
+            (x0, x1),
+            (z0.min(0.0), z1),
+            |p| (p.0, p.2),
+        ),
     ];
     for (panel, (name, xr, yr, proj)) in panels.iter().zip(views) {
         let mut b = ChartBuilder::on(panel);
@@ -122,13 +156,20 @@ pub fn plot_paths(telemetry: &Path, png: &Path, title: &str) -> Result<()> {
         for (k, t) in tracks.values().enumerate() {
             let color = Palette99::pick(k).to_rgba();
             chart
-                .draw_series(LineSeries::new(t.reference.iter().map(proj), color.mix(0.6).stroke_width(1)))
+                .draw_series(LineSeries::new(
+                    t.reference.iter().map(proj),
+                    color.mix(0.6).stroke_width(1),
+                ))
                 .map_err(|e| anyhow!("{e}"))?;
             chart
-                .draw_series(LineSeries::new(t.truth.iter().map(proj), color.stroke_width(3)))
+                .draw_series(LineSeries::new(
+                    t.truth.iter().map(proj),
+                    color.stroke_width(3),
+                ))
                 .map_err(|e| anyhow!("{e}"))?;
         }
     }
-    root.present().map_err(|e| anyhow!("writing {}: {e}", png.display()))?;
+    root.present()
+        .map_err(|e| anyhow!("writing {}: {e}", png.display()))?;
     Ok(())
 }

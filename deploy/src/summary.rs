@@ -47,13 +47,21 @@ impl Summary {
     }
 }
 
-
 /// A fixed-width table, one row per agent.
 pub fn agent_table(r: &PlantReport) -> String {
     let mut out = String::new();
     out.push_str(&format!(
         "{:>4} {:<12} {:>7} {:>6} {:>9} {:>10} {:>9} {:>7} {:>22} {:<8}\n",
-        "id", "vehicle", "ticks", "missed", "est[mm]", "track[mm]", "max[mm]", "contact", "final p [m]", "mode"
+        "id",
+        "vehicle",
+        "ticks",
+        "missed",
+        "est[mm]",
+        "track[mm]",
+        "max[mm]",
+        "contact",
+        "final p [m]",
+        "mode"
     ));
     let mm = |x: Option<f64>| match x {
         Some(x) if x.is_finite() => format!("{:.2}", x * 1e3),
@@ -70,7 +78,10 @@ pub fn agent_table(r: &PlantReport) -> String {
             mm(a.track_rmse_m),
             mm(Some(a.track_max_m)),
             a.collisions + a.crashes,
-            format!("({:.2}, {:.2}, {:.2})", a.final_p[0], a.final_p[1], a.final_p[2]),
+            format!(
+                "({:.2}, {:.2}, {:.2})",
+                a.final_p[0], a.final_p[1], a.final_p[2]
+            ),
             a.final_mode
         ));
     }

@@ -153,7 +153,10 @@ mod tests {
     /// (enough for the keys built here, which use no `**`).
     fn intersects(a: &str, b: &str) -> bool {
         let (a, b): (Vec<_>, Vec<_>) = (a.split('/').collect(), b.split('/').collect());
-        a.len() == b.len() && a.iter().zip(&b).all(|(x, y)| x == y || *x == "*" || *y == "*")
+        a.len() == b.len()
+            && a.iter()
+                .zip(&b)
+                .all(|(x, y)| x == y || *x == "*" || *y == "*")
     }
 
     fn all(k: &Keys) -> Vec<(&'static str, String)> {

@@ -24,19 +24,40 @@ pub struct PlantEvent {
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum EventKind {
     /// Two vehicles' collision spheres touched.
-    VehicleContact { a: u32, b: u32, distance_m: f64 },
+    VehicleContact {
+        a: u32,
+        b: u32,
+        distance_m: f64,
+    },
     /// A vehicle touched a world box.
-    ObstacleContact { id: u32, obstacle: usize },
+    ObstacleContact {
+        id: u32,
+        obstacle: usize,
+    },
     /// A vehicle hit the ground faster than the landing limit.
-    Crash { id: u32, speed_m_s: f64 },
+    Crash {
+        id: u32,
+        speed_m_s: f64,
+    },
     /// A touchdown slower than the crash speed but faster than a gentle landing.
-    HardLanding { id: u32, speed_m_s: f64 },
+    HardLanding {
+        id: u32,
+        speed_m_s: f64,
+    },
     /// A vehicle came to rest on the ground.
-    Landed { id: u32 },
+    Landed {
+        id: u32,
+    },
     /// A resting vehicle left the ground.
-    Liftoff { id: u32 },
-    AgentJoined { id: u32 },
-    AgentLeft { id: u32 },
+    Liftoff {
+        id: u32,
+    },
+    AgentJoined {
+        id: u32,
+    },
+    AgentLeft {
+        id: u32,
+    },
 }
 
 /// Request on `swarm/{ns}/plant/control`.

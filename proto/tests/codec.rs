@@ -16,11 +16,29 @@ use swarm_proto::{decode, encode, DecodeError, DecodeStats, SCHEMA_VERSION};
 
 fn frame() -> SensorFrame {
     let mut f = SensorFrame::new(3, 17, 0.085, 0.005);
-    f.imu.push(ImuSample { t: 0.085, accel: [0.1, -0.2, 9.81], gyro: [0.01, 0.0, -0.3] });
-    f.mocap.push(MocapSample { t: 0.08, p: [1.0, 2.0, 0.5], q_wxyz: [1.0, 0.0, 0.0, 0.0] });
-    f.gps.push(GpsSample { t: 0.08, p: [1.0, 2.0, 0.5], v: [0.0, 0.1, 0.0] });
+    f.imu.push(ImuSample {
+        t: 0.085,
+        accel: [0.1, -0.2, 9.81],
+        gyro: [0.01, 0.0, -0.3],
+    });
+    f.mocap.push(MocapSample {
+        t: 0.08,
+        p: [1.0, 2.0, 0.5],
+        q_wxyz: [1.0, 0.0, 0.0, 0.0],
+    });
+    f.gps.push(GpsSample {
+        t: 0.08,
+        p: [1.0, 2.0, 0.5],
+        v: [0.0, 0.1, 0.0],
+    });
     f.baro.push(BaroSample { t: 0.08, z: 0.52 });
-    f.truth = Some(TruthSample { t: 0.085, p: [1.0; 3], v: [0.0; 3], q_wxyz: [1.0, 0.0, 0.0, 0.0], w: [0.0; 3] });
+    f.truth = Some(TruthSample {
+        t: 0.085,
+        p: [1.0; 3],
+        v: [0.0; 3],
+        q_wxyz: [1.0, 0.0, 0.0, 0.0],
+        w: [0.0; 3],
+    });
     f
 }
 
@@ -29,13 +47,24 @@ fn actuators() -> AgentToPlant {
         schema: SCHEMA_VERSION,
         id: 3,
         tick: 17,
-        command: ActuatorCommand::Rotors { speeds_rad_s: [1788.5, 1790.0, 1788.0, 1786.0] },
-        telemetry: Telemetry { p_est: [1.0, 2.0, 0.5], p_var: [1e-6; 3], p_ref: Some([1.0, 2.0, 0.5]), mode: "track".into() },
+        command: ActuatorCommand::Rotors {
+            speeds_rad_s: [1788.5, 1790.0, 1788.0, 1786.0],
+        },
+        telemetry: Telemetry {
+            p_est: [1.0, 2.0, 0.5],
+            p_var: [1e-6; 3],
+            p_ref: Some([1.0, 2.0, 0.5]),
+            mode: "track".into(),
+        },
     })
 }
 
 fn join() -> AgentToPlant {
-    AgentToPlant::Join(Join { schema: SCHEMA_VERSION, id: 4, vehicle: "crazyflie".into() })
+    AgentToPlant::Join(Join {
+        schema: SCHEMA_VERSION,
+        id: 4,
+        vehicle: "crazyflie".into(),
+    })
 }
 
 fn state() -> AgentState {
@@ -54,18 +83,47 @@ fn state() -> AgentState {
 }
 
 fn commands() -> Vec<AgentCommand> {
-    let line = Trajectory::line(2.0, [0.0, 0.0, 1.0].into(), [1.0, 1.0, 1.0].into(), 0.0, 2.0);
+    let line = Trajectory::line(
+        2.0,
+        [0.0, 0.0, 1.0].into(),
+        [1.0, 1.0, 1.0].into(),
+        0.0,
+        2.0,
+    );
     [
-        CommandKind::Takeoff { height_m: 1.0, duration_s: 2.0 },
+        CommandKind::Takeoff {
+            height_m: 1.0,
+            duration_s: 2.0,
+        },
         CommandKind::Land { duration_s: 2.0 },
         CommandKind::Hover,
-        CommandKind::GoTo { p: [1.0, 2.0, 3.0], yaw: 0.5, duration_s: 3.0 },
+        CommandKind::GoTo {
+            p: [1.0, 2.0, 3.0],
+            yaw: 0.5,
+            duration_s: 3.0,
+        },
         CommandKind::FollowTrajectory { trajectory: line },
-        CommandKind::Circle { center: [0.0, 0.0, 1.0], radius_m: 1.0, period_s: 4.0, laps: 1.0, ramp_s: 1.0 },
-        CommandKind::FigureEight { center: [0.0, 0.0, 1.0], size_m: [0.5, 0.3], period_s: 6.0, laps: 1.0, ramp_s: 1.0 },
+        CommandKind::Circle {
+            center: [0.0, 0.0, 1.0],
+            radius_m: 1.0,
+            period_s: 4.0,
+            laps: 1.0,
+            ramp_s: 1.0,
+        },
+        CommandKind::FigureEight {
+            center: [0.0, 0.0, 1.0],
+            size_m: [0.5, 0.3],
+            period_s: 6.0,
+            laps: 1.0,
+            ramp_s: 1.0,
+        },
     ]
     .into_iter()
-    .map(|command| AgentCommand { schema: SCHEMA_VERSION, at_t: Some(1.0), command })
+    .map(|command| AgentCommand {
+        schema: SCHEMA_VERSION,
+        at_t: Some(1.0),
+        command,
+    })
     .collect()
 }
 
@@ -95,7 +153,13 @@ fn report() -> PlantReport {
         }],
         malformed: 0,
         finished: true,
-        latency_us: Some(Percentiles { p50: 100.0, p90: 150.0, p99: 300.0, max: 900.0, count: 2000 }),
+        latency_us: Some(Percentiles {
+            p50: 100.0,
+            p90: 150.0,
+            p99: 300.0,
+            max: 900.0,
+            count: 2000,
+        }),
     }
 }
 
@@ -114,10 +178,43 @@ fn all_encoded() -> Vec<(&'static str, Vec<u8>)> {
         ("join", round_trip(&join())),
         ("state", round_trip(&state())),
         ("report", round_trip(&report())),
-        ("clock", round_trip(&Clock { schema: SCHEMA_VERSION, t: 1.0, tick: 200, agents: vec![0, 1] })),
-        ("event", round_trip(&PlantEvent { schema: SCHEMA_VERSION, t: 1.0, event: EventKind::VehicleContact { a: 1, b: 2, distance_m: 0.1 } })),
-        ("request", round_trip(&PlantRequest::Report { schema: SCHEMA_VERSION })),
-        ("health", round_trip(&Health { schema: SCHEMA_VERSION, service: "c".into(), version: "0".into(), uptime_s: 1.0, serves: vec![] })),
+        (
+            "clock",
+            round_trip(&Clock {
+                schema: SCHEMA_VERSION,
+                t: 1.0,
+                tick: 200,
+                agents: vec![0, 1],
+            }),
+        ),
+        (
+            "event",
+            round_trip(&PlantEvent {
+                schema: SCHEMA_VERSION,
+                t: 1.0,
+                event: EventKind::VehicleContact {
+                    a: 1,
+                    b: 2,
+                    distance_m: 0.1,
+                },
+            }),
+        ),
+        (
+            "request",
+            round_trip(&PlantRequest::Report {
+                schema: SCHEMA_VERSION,
+            }),
+        ),
+        (
+            "health",
+            round_trip(&Health {
+                schema: SCHEMA_VERSION,
+                service: "c".into(),
+                version: "0".into(),
+                uptime_s: 1.0,
+                serves: vec![],
+            }),
+        ),
     ];
     for c in commands() {
         v.push(("command", round_trip(&c)));
@@ -144,9 +241,17 @@ fn every_message_round_trips_with_named_fields() {
     for (name, bytes) in all_encoded() {
         // maps with field names, not positional arrays (CONTRACT.md)
         let first = bytes[0];
-        assert!((0x80..=0x8f).contains(&first) || first == 0xde || first == 0xdf, "{name}: not a map ({first:#x})");
+        assert!(
+            (0x80..=0x8f).contains(&first) || first == 0xde || first == 0xdf,
+            "{name}: not a map ({first:#x})"
+        );
     }
-    let capt = CaptRequest { starts: vec![[0.0; 3]], goals: vec![[1.0; 3]], radius: 0.1, v_max: None };
+    let capt = CaptRequest {
+        starts: vec![[0.0; 3]],
+        goals: vec![[1.0; 3]],
+        radius: 0.1,
+        v_max: None,
+    };
     let bytes = encode(&capt).unwrap();
     let back: CaptRequest = swarm_proto::codec::decode_unversioned(&bytes).unwrap();
     assert_eq!(back, capt);
@@ -160,7 +265,10 @@ fn truncated_messages_are_errors_not_panics() {
         }
         if name == "frame" {
             for cut in 0..bytes.len() {
-                assert!(decode::<SensorFrame>(&bytes[..cut]).is_err(), "cut at {cut}");
+                assert!(
+                    decode::<SensorFrame>(&bytes[..cut]).is_err(),
+                    "cut at {cut}"
+                );
             }
         }
     }
@@ -185,7 +293,9 @@ fn decode_stats_count_and_drop() {
     assert!(stats.decode::<AgentState>("k/a", &[0xc1]).is_none());
     assert!(stats.decode::<AgentState>("k/a", &[]).is_none());
     assert!(stats.decode::<AgentState>("k/b", b"garbage").is_none());
-    assert!(stats.decode::<AgentState>("k/a", &encode(&state()).unwrap()).is_some());
+    assert!(stats
+        .decode::<AgentState>("k/a", &encode(&state()).unwrap())
+        .is_some());
     assert_eq!(stats.total(), 3);
     assert_eq!(stats.per_key()["k/a"], 2);
 }

@@ -3,12 +3,12 @@
 //! The library is pure (dynamics, contacts, sensor models); the `runtime`
 //! feature adds the lockstep Zenoh node.
 pub mod ground;
+pub mod lockstep;
 pub mod multirotor;
 pub mod open_loop;
+pub mod scoring;
 pub mod sensors;
 pub mod world;
-pub mod lockstep;
-pub mod scoring;
 
 /// The lockstep Zenoh node (the `runtime` feature).
 #[cfg(feature = "runtime")]

@@ -163,7 +163,10 @@ mod tests {
         }
         assert!(b.member(7).unwrap().suspended);
         b.answer(1, 2, 2, ());
-        assert!(b.complete(2), "a suspended member does not hold up the barrier");
+        assert!(
+            b.complete(2),
+            "a suspended member does not hold up the barrier"
+        );
         b.close(2);
         b.answer(7, 3, 3, ());
         assert!(!b.member(7).unwrap().suspended);

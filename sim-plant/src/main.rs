@@ -2,7 +2,11 @@ use clap::{Parser, Subcommand};
 use swarm_plant::node::{run, RunArgs};
 
 #[derive(Parser, Debug)]
-#[command(name = "swarm-plant", version, about = "Physics and sensors of every robot, in lockstep with the agents")]
+#[command(
+    name = "swarm-plant",
+    version,
+    about = "Physics and sensors of every robot, in lockstep with the agents"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Cmd,
@@ -49,7 +53,10 @@ fn open_loop(a: &OpenLoopArgs) -> anyhow::Result<String> {
     use swarm_plant::open_loop::*;
     let params = match VehicleSpec::resolve(&a.vehicle, &default_vehicle_dir())? {
         VehicleSpec::Multirotor(m) => m,
-        other => anyhow::bail!("open-loop needs a multirotor, '{}' is not one", other.name()),
+        other => anyhow::bail!(
+            "open-loop needs a multirotor, '{}' is not one",
+            other.name()
+        ),
     };
     let opts = OpenLoopOptions {
         aero: parse_on_off(&a.aero)?,
@@ -78,7 +85,10 @@ fn main() {
             }
         },
         Cmd::Run(args) => {
-            let rt = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
+            let rt = match tokio::runtime::Builder::new_multi_thread()
+                .enable_all()
+                .build()
+            {
                 Ok(rt) => rt,
                 Err(e) => {
                     eprintln!("error: cannot start the tokio runtime: {e}");

@@ -91,7 +91,9 @@ struct Answer {
 
 fn event_kind(e: &WorldEvent) -> EventKind {
     match *e {
-        WorldEvent::VehicleContact { a, b, distance_m } => EventKind::VehicleContact { a, b, distance_m },
+        WorldEvent::VehicleContact { a, b, distance_m } => {
+            EventKind::VehicleContact { a, b, distance_m }
+        }
         WorldEvent::ObstacleContact { id, obstacle } => EventKind::ObstacleContact { id, obstacle },
         WorldEvent::Crash { id, speed_m_s } => EventKind::Crash { id, speed_m_s },
         WorldEvent::HardLanding { id, speed_m_s } => EventKind::HardLanding { id, speed_m_s },
@@ -114,7 +116,11 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
     for entry in &scenario.vehicles {
         let params = match VehicleSpec::resolve(&entry.vehicle, &vdir)? {
             VehicleSpec::Multirotor(m) => m,
-            other => bail!("vehicle {}: kind of '{}' not supported by this plant yet", entry.id, other.name()),
+            other => bail!(
+                "vehicle {}: kind of '{}' not supported by this plant yet",
+                entry.id,
+                other.name()
+            ),
         };
         let state = MultirotorState::at_rest(Vector3::from(entry.p), entry.yaw);
         world
@@ -139,15 +145,21 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
     let mut telemetry = match &out_dir {
         Some(d) => {
             let path = d.join("telemetry.csv");
-            let f = std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+            let f = std::fs::File::create(&path)
+                .with_context(|| format!("creating {}", path.display()))?;
             let mut w = std::io::BufWriter::new(f);
-            writeln!(w, "t,id,mode,x,y,z,ex,ey,ez,rx,ry,rz,vx,vy,vz,roll,pitch,yaw")?;
+            writeln!(
+                w,
+                "t,id,mode,x,y,z,ex,ey,ez,rx,ry,rz,vx,vy,vz,roll,pitch,yaw"
+            )?;
             Some(w)
         }
         None => None,
     };
     let mut events_log = match &out_dir {
-        Some(d) => Some(std::io::BufWriter::new(std::fs::File::create(d.join("events.jsonl"))?)),
+        Some(d) => Some(std::io::BufWriter::new(std::fs::File::create(
+            d.join("events.jsonl"),
+        )?)),
         None => None,
     };
 
@@ -158,7 +170,10 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
     let _act = session
         .declare_subscriber(keys.agent_actuators_all())
         .callback(move |s| {
-            let _ = t1.send(Input::Actuators(s.key_expr().to_string(), s.payload().to_bytes().into_owned()));
+            let _ = t1.send(Input::Actuators(
+                s.key_expr().to_string(),
+                s.payload().to_bytes().into_owned(),
+            ));
         })
         .await
         .map_err(|e| anyhow!("subscribing to actuators: {e}"))?;
@@ -245,12 +260,30 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
                         match msg {
                             AgentToPlant::Join(j) => {
                                 if !vehicles.contains_key(&j.id) {
-                                    stats.record(&key, &format!("join from id {} which is not in the scenario", j.id));
+                                    stats.record(
+                                        &key,
+                                        &format!(
+                                            "join from id {} which is not in the scenario",
+                                            j.id
+                                        ),
+                                    );
                                 } else if vehicles[&j.id].name != j.vehicle {
-                                    stats.record(&key, &format!("agent {} drives '{}' but the scenario says '{}'", j.id, j.vehicle, vehicles[&j.id].name));
+                                    stats.record(
+                                        &key,
+                                        &format!(
+                                            "agent {} drives '{}' but the scenario says '{}'",
+                                            j.id, j.vehicle, vehicles[&j.id].name
+                                        ),
+                                    );
                                 } else if barrier.join(j.id, [0.0; 4]) {
                                     tracing::info!(id = j.id, tick, "agent joined");
-                                    publish_event(&events_pub, &mut events_log, t, EventKind::AgentJoined { id: j.id }).await;
+                                    publish_event(
+                                        &events_pub,
+                                        &mut events_log,
+                                        t,
+                                        EventKind::AgentJoined { id: j.id },
+                                    )
+                                    .await;
                                 }
                             }
                             AgentToPlant::Actuators(a) => {
@@ -261,7 +294,12 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
                                     if let Some(sent) = sent_at.get(&a.id) {
                                         latencies_us.push(sent.elapsed().as_secs_f64() * 1e6);
                                     }
-                                    answers.insert(a.id, Answer { telemetry: a.telemetry });
+                                    answers.insert(
+                                        a.id,
+                                        Answer {
+                                            telemetry: a.telemetry,
+                                        },
+                                    );
                                 }
                             }
                         }
@@ -272,7 +310,8 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
                     if !up && barrier.leave(id).is_some() {
                         tracing::info!(id, tick, "agent left");
                         let _ = world.remove(id);
-                        publish_event(&events_pub, &mut events_log, t, EventKind::AgentLeft { id }).await;
+                        publish_event(&events_pub, &mut events_log, t, EventKind::AgentLeft { id })
+                            .await;
                     }
                 }
                 Input::Control(q) => {
@@ -285,11 +324,31 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
                             pending_stop.push(q);
                         }
                         Some(PlantRequest::Report { .. }) => {
-                            let r = report(t, started, tick, &missed_per_agent, collisions, &world, &scorer, &vehicles, &per_agent_collisions, &crashes, stats.total(), false);
+                            let r = report(
+                                t,
+                                started,
+                                tick,
+                                &missed_per_agent,
+                                collisions,
+                                &world,
+                                &scorer,
+                                &vehicles,
+                                &per_agent_collisions,
+                                &crashes,
+                                stats.total(),
+                                false,
+                            );
                             reply(q, &r).await;
                         }
                         None => {
-                            let _ = q.reply_err(encode(&swarm_proto::coordinator::ErrorReply { error: "expected a PlantRequest (report or stop)".into() }).unwrap_or_default()).await;
+                            let _ = q
+                                .reply_err(
+                                    encode(&swarm_proto::coordinator::ErrorReply {
+                                        error: "expected a PlantRequest (report or stop)".into(),
+                                    })
+                                    .unwrap_or_default(),
+                                )
+                                .await;
                         }
                     }
                 }
@@ -307,7 +366,11 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
             if barrier.is_empty() {
                 bail!("no agent joined within {JOIN_TIMEOUT_S} s");
             }
-            tracing::warn!(joined = barrier.len(), expected, "starting without every agent");
+            tracing::warn!(
+                joined = barrier.len(),
+                expected,
+                "starting without every agent"
+            );
             break;
         }
         match tokio::time::timeout(Duration::from_millis(200), rx.recv()).await {
@@ -333,10 +396,15 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
         // sensor frames
         answers.clear();
         for id in barrier.ids() {
-            let (Some(v), Some(pubr), Some(state)) = (vehicles.get_mut(&id), sensor_pubs.get(&id), world.body(id).map(|b| &b.state)) else {
+            let (Some(v), Some(pubr), Some(state)) = (
+                vehicles.get_mut(&id),
+                sensor_pubs.get(&id),
+                world.body(id).map(|b| &b.state),
+            ) else {
                 continue;
             };
-            let mut frame = std::mem::replace(&mut v.pending, SensorFrame::new(id, tick, t, dt_ctrl));
+            let mut frame =
+                std::mem::replace(&mut v.pending, SensorFrame::new(id, tick, t, dt_ctrl));
             frame.tick = tick;
             frame.t = t;
             if v.truth_to_agent {
@@ -350,7 +418,9 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
             }
             let bytes = encode(&frame)?;
             sent_at.insert(id, Instant::now());
-            pubr.put(bytes).await.map_err(|e| anyhow!("publishing sensors: {e}"))?;
+            pubr.put(bytes)
+                .await
+                .map_err(|e| anyhow!("publishing sensors: {e}"))?;
         }
         // barrier
         let deadline = match rate {
@@ -380,7 +450,9 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
             next_telemetry_t = t + TELEMETRY_PERIOD_S;
         }
         for id in barrier.ids() {
-            let Some(state) = world.body(id).map(|b| &b.state) else { continue };
+            let Some(state) = world.body(id).map(|b| &b.state) else {
+                continue;
+            };
             let ans = answers.get(&id);
             let est = ans.map(|a| Vector3::from(a.telemetry.p_est));
             let rf = ans.and_then(|a| a.telemetry.p_ref.map(Vector3::from));
@@ -389,7 +461,9 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
             if write_row {
                 if let Some(w) = telemetry.as_mut() {
                     let (roll, pitch, yaw) = so3::euler_rpy(&state.q);
-                    let opt = |v: Option<Vector3<f64>>, k: usize| v.map(|v| format!("{:.6}", v[k])).unwrap_or_default();
+                    let opt = |v: Option<Vector3<f64>>, k: usize| {
+                        v.map(|v| format!("{:.6}", v[k])).unwrap_or_default()
+                    };
                     writeln!(
                         w,
                         "{:.4},{id},{mode},{:.6},{:.6},{:.6},{},{},{},{},{},{},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5}",
@@ -428,7 +502,9 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
                         collisions += 1;
                         *crashes.entry(id).or_default() += 1;
                     }
-                    WorldEvent::HardLanding { .. } | WorldEvent::Landed { .. } | WorldEvent::Liftoff { .. } => {}
+                    WorldEvent::HardLanding { .. }
+                    | WorldEvent::Landed { .. }
+                    | WorldEvent::Liftoff { .. } => {}
                 }
                 tracing::info!(event = ?e, t, "world event");
                 publish_event(&events_pub, &mut events_log, t, event_kind(&e)).await;
@@ -473,7 +549,10 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
         w.flush()?;
     }
     if let Some(d) = &out_dir {
-        std::fs::write(d.join("report.json"), serde_json::to_string_pretty(&final_report)?)?;
+        std::fs::write(
+            d.join("report.json"),
+            serde_json::to_string_pretty(&final_report)?,
+        )?;
     }
     tracing::info!(
         sim_time_s = final_report.sim_time_s,
@@ -483,7 +562,10 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
         "run complete"
     );
     drop(_token);
-    session.close().await.map_err(|e| anyhow!("closing session: {e}"))?;
+    session
+        .close()
+        .await
+        .map_err(|e| anyhow!("closing session: {e}"))?;
     Ok(final_report)
 }
 

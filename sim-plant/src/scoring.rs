@@ -77,7 +77,10 @@ impl Scorer {
 
     /// RMS over all agents and ticks.
     pub fn est_rmse(&self) -> f64 {
-        let (s, n) = self.agents.values().fold((0.0, 0), |(s, n), a| (s + a.est_sq, n + a.est_n));
+        let (s, n) = self
+            .agents
+            .values()
+            .fold((0.0, 0), |(s, n), a| (s + a.est_sq, n + a.est_n));
         rms(s, n)
     }
 
@@ -98,7 +101,13 @@ mod tests {
     fn rms_over_agents_and_ticks() {
         let mut s = Scorer::default();
         let z = Vector3::zeros();
-        s.record(1, &z, Some(&Vector3::new(0.003, 0.0, 0.004)), Some(&Vector3::x()), "track");
+        s.record(
+            1,
+            &z,
+            Some(&Vector3::new(0.003, 0.0, 0.004)),
+            Some(&Vector3::x()),
+            "track",
+        );
         s.record(2, &z, Some(&Vector3::zeros()), Some(&Vector3::x()), "hover");
         // est: sqrt((0.005² + 0)/2); track only the tracking tick
         assert!((s.est_rmse() - (0.005f64.powi(2) / 2.0).sqrt()).abs() < 1e-15);

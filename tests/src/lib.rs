@@ -37,7 +37,16 @@ pub fn build() -> &'static PathBuf {
         let status = Command::new(cargo)
             .current_dir(workspace())
             .args(["build", "--profile", &profile, "--bins", "--quiet"])
-            .args(["-p", "swarm-deploy", "-p", "swarm-plant", "-p", "swarm-agent", "-p", "swarm-coordinator"])
+            .args([
+                "-p",
+                "swarm-deploy",
+                "-p",
+                "swarm-plant",
+                "-p",
+                "swarm-agent",
+                "-p",
+                "swarm-coordinator",
+            ])
             .status()
             .expect("running cargo build");
         assert!(status.success(), "cargo build of the binaries failed");
@@ -73,7 +82,12 @@ impl Net {
     }
 
     pub fn args(&self) -> Vec<String> {
-        vec!["--ns".into(), self.ns.clone(), "--listen".into(), self.endpoint.clone()]
+        vec![
+            "--ns".into(),
+            self.ns.clone(),
+            "--listen".into(),
+            self.endpoint.clone(),
+        ]
     }
 }
 
@@ -117,12 +131,13 @@ pub fn swarm_up(scenario: &Path, tag: &str, extra: &[&str]) -> Result<Run> {
             String::from_utf8_lossy(&output.stderr)
         );
     }
-    let last = stdout
-        .lines()
-        .last()
-        .ok_or_else(|| anyhow!("no stdout"))?;
+    let last = stdout.lines().last().ok_or_else(|| anyhow!("no stdout"))?;
     let summary: serde_json::Value = serde_json::from_str(last).context("summary JSON")?;
-    let dir = PathBuf::from(summary["run_dir"].as_str().ok_or_else(|| anyhow!("no run_dir"))?);
+    let dir = PathBuf::from(
+        summary["run_dir"]
+            .as_str()
+            .ok_or_else(|| anyhow!("no run_dir"))?,
+    );
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("report.json"))?)?;
     Ok(Run {
@@ -146,7 +161,9 @@ pub fn tempdir(tag: &str) -> Result<PathBuf> {
 
 /// Write a variant of a shipped scenario with text replacements applied.
 pub fn scenario_variant(name: &str, replacements: &[(&str, &str)], tag: &str) -> Result<PathBuf> {
-    let src = workspace().join("deploy/scenarios").join(format!("{name}.toml"));
+    let src = workspace()
+        .join("deploy/scenarios")
+        .join(format!("{name}.toml"));
     let mut text = std::fs::read_to_string(&src)?;
     for (from, to) in replacements {
         if !text.contains(from) {
@@ -160,7 +177,9 @@ pub fn scenario_variant(name: &str, replacements: &[(&str, &str)], tag: &str) ->
 }
 
 pub fn shipped(name: &str) -> PathBuf {
-    workspace().join("deploy/scenarios").join(format!("{name}.toml"))
+    workspace()
+        .join("deploy/scenarios")
+        .join(format!("{name}.toml"))
 }
 
 /// One row of `telemetry.csv`.
@@ -180,9 +199,14 @@ pub struct Telemetry {
 
 impl Telemetry {
     pub fn read(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
         let mut lines = text.lines();
-        let header: Vec<&str> = lines.next().ok_or_else(|| anyhow!("empty"))?.split(',').collect();
+        let header: Vec<&str> = lines
+            .next()
+            .ok_or_else(|| anyhow!("empty"))?
+            .split(',')
+            .collect();
         let idx: BTreeMap<&str, usize> = header.iter().enumerate().map(|(i, h)| (*h, i)).collect();
         let mut rows = Vec::new();
         for l in lines {
@@ -216,7 +240,10 @@ impl Telemetry {
 
     /// First time an agent entered `mode`.
     pub fn first_time_in(&self, id: u32, mode: &str) -> Option<f64> {
-        self.rows.iter().find(|r| r.id == id && r.mode == mode).map(|r| r.t)
+        self.rows
+            .iter()
+            .find(|r| r.id == id && r.mode == mode)
+            .map(|r| r.t)
     }
 }
 
@@ -226,7 +253,9 @@ pub fn processes_mentioning(needle: &str) -> Vec<(u32, String)> {
     let me = std::process::id();
     if let Ok(entries) = std::fs::read_dir("/proc") {
         for e in entries.flatten() {
-            let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
+            let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+                continue;
+            };
             if pid == me {
                 continue;
             }

@@ -18,13 +18,26 @@ fn four_agents_take_off_fly_the_figure_and_land() {
     assert_eq!(s["collisions"], 0, "{s}");
     assert_eq!(s["missed_ticks"], 0, "{s}");
     assert_eq!(s["ok"], true, "{s}");
-    for (name, code) in s["exit_codes"].as_array().unwrap().iter().map(|e| (e[0].clone(), e[1].clone())) {
+    for (name, code) in s["exit_codes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| (e[0].clone(), e[1].clone()))
+    {
         assert_eq!(code, 0, "{name} exited {code}");
     }
     // the CONTRACT fields are all there
     for k in [
-        "scenario", "agents", "sim_time_s", "wall_time_s", "realtime_factor", "collisions",
-        "min_separation_m", "est_rmse_m", "track_rmse_m", "missed_ticks",
+        "scenario",
+        "agents",
+        "sim_time_s",
+        "wall_time_s",
+        "realtime_factor",
+        "collisions",
+        "min_separation_m",
+        "est_rmse_m",
+        "track_rmse_m",
+        "missed_ticks",
     ] {
         assert!(s.get(k).is_some(), "summary lacks {k}: {s}");
     }
@@ -70,16 +83,25 @@ fn circle_on_motion_capture_tracks_within_1_cm() {
 
 #[test]
 fn circle_on_true_state_tracks_within_5_mm() {
-    let sc = scenario_variant("circle", &[("estimator = \"mocap\"", "estimator = \"truth\"")], "circtruth").unwrap();
+    let sc = scenario_variant(
+        "circle",
+        &[("estimator = \"mocap\"", "estimator = \"truth\"")],
+        "circtruth",
+    )
+    .unwrap();
     let run = swarm_up(&sc, "circtruth", &["--no-coordinator"]).unwrap();
     let rms = circle_rms(&run);
-    eprintln!("circle, true state, aero off: tracking RMS {:.2} mm", rms * 1e3);
+    eprintln!(
+        "circle, true state, aero off: tracking RMS {:.2} mm",
+        rms * 1e3
+    );
     assert!(rms <= 0.005, "circle RMS {rms:.4} m");
 }
 
 #[test]
 fn lockstep_runs_are_reproducible() {
-    let sc = scenario_variant("hover", &[("duration_s = 10.0", "duration_s = 3.0")], "det").unwrap();
+    let sc =
+        scenario_variant("hover", &[("duration_s = 10.0", "duration_s = 3.0")], "det").unwrap();
     let a = swarm_up(&sc, "deta", &["--no-coordinator", "--no-plot"]).unwrap();
     let b = swarm_up(&sc, "detb", &["--no-coordinator", "--no-plot"]).unwrap();
     let ta = std::fs::read_to_string(a.dir.join("telemetry.csv")).unwrap();
@@ -93,20 +115,37 @@ fn open_loop_hover_stays_put() {
     // hover: 4 k_eta Ω² = m g for the crazyflie file (m 0.03 kg, k_eta 2.3e-8)
     let w = (0.03_f64 * 9.81 / (4.0 * 2.3e-8)).sqrt();
     let speeds = format!("{w:.12},{w:.12},{w:.12},{w:.12}");
-    let initial = format!(r#"{{"x":[0,0,1],"v":[0,0,0],"q_wxyz":[1,0,0,0],"w":[0,0,0],"rotor_speeds":[{speeds}]}}"#);
+    let initial = format!(
+        r#"{{"x":[0,0,1],"v":[0,0,0],"q_wxyz":[1,0,0,0],"w":[0,0,0],"rotor_speeds":[{speeds}]}}"#
+    );
     let out = Command::new(bin("swarm-plant"))
-        .args(["open-loop", "--vehicle", "crazyflie", "--aero", "off", "--motor-lag", "off"])
+        .args([
+            "open-loop",
+            "--vehicle",
+            "crazyflie",
+            "--aero",
+            "off",
+            "--motor-lag",
+            "off",
+        ])
         .args(["--duration", "1.0", "--rotor-speeds", &speeds])
         .args(["--initial", &initial])
         .arg("--json")
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!((f(&v["t"]) - 1.0).abs() < 1e-9);
     assert!((f(&v["x"][2]) - 1.0).abs() < 1e-9, "{v}");
     assert!(f(&v["v"][2]).abs() < 1e-9, "{v}");
-    assert!(f(&v["x"][0]).abs() < 1e-9 && f(&v["x"][1]).abs() < 1e-9, "{v}");
+    assert!(
+        f(&v["x"][0]).abs() < 1e-9 && f(&v["x"][1]).abs() < 1e-9,
+        "{v}"
+    );
 }
 
 /// Fake binaries: the real plant and coordinator, a scripted agent.
@@ -141,13 +180,20 @@ fn an_agent_that_crashes_fails_the_run_with_its_exit_status_and_log() {
     assert!(err.contains("agent-0 exited early (exit code 3)"), "{err}");
     assert!(err.contains("simulated fault"), "{err}");
     std::thread::sleep(Duration::from_millis(300));
-    assert!(processes_mentioning(&net.ns).is_empty(), "left behind: {:?}", processes_mentioning(&net.ns));
+    assert!(
+        processes_mentioning(&net.ns).is_empty(),
+        "left behind: {:?}",
+        processes_mentioning(&net.ns)
+    );
 }
 
 #[test]
 fn ctrl_c_stops_every_child_even_one_that_ignores_sigterm() {
     // The fake agent ignores SIGTERM and sleeps: the launcher must SIGKILL it.
-    let d = bin_dir_with_fake_agent("stubborn", "trap '' TERM\nexec -a \"fake-agent $*\" sleep 600");
+    let d = bin_dir_with_fake_agent(
+        "stubborn",
+        "trap '' TERM\nexec -a \"fake-agent $*\" sleep 600",
+    );
     let net = Net::new("sigint");
     let out = tempdir("sigintout").unwrap();
     let mut child = Command::new(bin("swarm"))
@@ -166,7 +212,10 @@ fn ctrl_c_stops_every_child_even_one_that_ignores_sigterm() {
     while processes_mentioning(&net.ns).len() < 5 && t0.elapsed() < Duration::from_secs(20) {
         std::thread::sleep(Duration::from_millis(100));
     }
-    assert!(processes_mentioning(&net.ns).len() >= 5, "children did not start");
+    assert!(
+        processes_mentioning(&net.ns).len() >= 5,
+        "children did not start"
+    );
     unsafe {
         libc::kill(child.id() as i32, libc::SIGINT);
     }
@@ -175,7 +224,10 @@ fn ctrl_c_stops_every_child_even_one_that_ignores_sigterm() {
         if let Some(st) = child.try_wait().unwrap() {
             break st;
         }
-        assert!(t1.elapsed() < Duration::from_secs(15), "launcher did not stop");
+        assert!(
+            t1.elapsed() < Duration::from_secs(15),
+            "launcher did not stop"
+        );
         std::thread::sleep(Duration::from_millis(50));
     };
     assert!(!status.success());
