@@ -110,22 +110,30 @@ impl Run {
 
 /// Run `swarm up --scenario S --json` on a private port; `extra` flags appended.
 pub fn swarm_up(scenario: &Path, tag: &str, extra: &[&str]) -> Result<Run> {
+    let mut args = vec![
+        "up".to_string(),
+        "--scenario".into(),
+        scenario.display().to_string(),
+    ];
+    args.extend(extra.iter().map(|s| s.to_string()));
+    swarm_run(&args, tag)
+}
+
+/// Run `swarm ARGS --json` (e.g. `demo --agents 4`) on a private port and namespace.
+pub fn swarm_run(args: &[String], tag: &str) -> Result<Run> {
     let net = Net::new(tag);
     let out = tempdir(tag)?;
     let mut cmd = Command::new(bin("swarm"));
-    cmd.arg("up")
-        .arg("--scenario")
-        .arg(scenario)
+    cmd.args(args)
         .args(net.args())
         .args(["--json", "--no-build", "--out"])
         .arg(&out)
-        .args(extra)
         .env("SWARM_BIN_DIR", build());
-    let output = cmd.output().context("running swarm up")?;
+    let output = cmd.output().context("running swarm")?;
     let stdout = String::from_utf8_lossy(&output.stdout).to_string();
     if !output.status.success() {
         bail!(
-            "swarm up failed ({}):\n{}\n{}",
+            "swarm {args:?} failed ({}):\n{}\n{}",
             output.status,
             stdout,
             String::from_utf8_lossy(&output.stderr)

@@ -12,7 +12,8 @@ fn f(v: &serde_json::Value) -> f64 {
 
 #[test]
 fn four_agents_take_off_fly_the_figure_and_land() {
-    let run = swarm_up(&shipped("demo"), "demo4", &["--agents", "4"]).unwrap();
+    let args: Vec<String> = ["demo", "--agents", "4"].map(String::from).to_vec();
+    let run = swarm_run(&args, "demo4").unwrap();
     let s = &run.summary;
     assert_eq!(s["agents"], 4, "{s}");
     assert_eq!(s["collisions"], 0, "{s}");
