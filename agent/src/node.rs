@@ -160,7 +160,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
             let Some(frame) = g.stats.decode::<SensorFrame>(&key1, &bytes) else {
                 return;
             };
-            if frame.id != id || !frame.t.is_finite() || !(frame.dt > 0.0) {
+            if frame.id != id || !frame.t.is_finite() || frame.dt.is_nan() || frame.dt <= 0.0 {
                 g.stats
                     .record(&key1, &"frame for another id or with bad time");
                 return;

@@ -50,7 +50,7 @@ impl Mode {
 
 enum Estimator {
     Truth(Option<VehicleState>),
-    Mocap(MocapEstimator),
+    Mocap(Box<MocapEstimator>),
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -233,7 +233,9 @@ impl Onboard {
         let controller = Se3Controller::new(&params, gains)?;
         let estimator = match entry.estimator {
             EstimatorKind::Truth => Estimator::Truth(None),
-            EstimatorKind::Mocap => Estimator::Mocap(MocapEstimator::new(&scenario.sensors)),
+            EstimatorKind::Mocap => {
+                Estimator::Mocap(Box::new(MocapEstimator::new(&scenario.sensors)))
+            }
         };
         Ok(Self {
             id: entry.id,

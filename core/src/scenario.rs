@@ -446,7 +446,8 @@ impl Scenario {
             }
         }
         for (i, b) in self.world.boxes.iter().enumerate() {
-            if (0..3).any(|k| !(b.min_m[k] < b.max_m[k])) {
+            if (0..3).any(|k| b.min_m[k].partial_cmp(&b.max_m[k]) != Some(std::cmp::Ordering::Less))
+            {
                 return bad(format!("world.boxes[{i}]: min_m must be below max_m"));
             }
         }

@@ -114,7 +114,7 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
     // Topology: our own router unless the user points us at one elsewhere.
     let mut net = opts.net.clone();
     let keys = net.keys()?;
-    let host_router = !(net.listen.is_empty() && !net.connect.is_empty());
+    let host_router = !net.listen.is_empty() || net.connect.is_empty();
     if host_router && net.listen.is_empty() {
         net.listen.push(DEFAULT_LISTEN.to_string());
     }

@@ -35,6 +35,14 @@ pub fn font_available() -> bool {
     })
 }
 
+/// A view: caption, x range, y range, projection of a 3-D point.
+type View = (
+    &'static str,
+    (f64, f64),
+    (f64, f64),
+    fn(&(f64, f64, f64)) -> (f64, f64),
+);
+
 #[derive(Default)]
 struct Track {
     truth: Vec<(f64, f64, f64)>,
@@ -123,12 +131,7 @@ pub fn plot_paths(telemetry: &Path, png: &Path, title: &str) -> Result<()> {
     let (x0, x1) = range(all().map(|p| p.0));
     let (y0, y1) = range(all().map(|p| p.1));
     let (z0, z1) = range(all().map(|p| p.2));
-    let views: [(
-        &str,
-        (f64, f64),
-        (f64, f64),
-        fn(&(f64, f64, f64)) -> (f64, f64),
-    ); 2] = [
+    let views: [View; 2] = [
         ("top view: x [m] / y [m]", (x0, x1), (y0, y1), |p| {
             (p.0, p.1)
         }),
