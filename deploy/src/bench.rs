@@ -43,8 +43,8 @@ async fn ping_pong(ns: &str, endpoint: &str, count: usize) -> Result<Vec<f64>> {
         ..Default::default()
     };
     let keys = args.keys()?;
-    let ping_key = format!("{keys}/bench/ping");
-    let pong_key = format!("{keys}/bench/pong");
+    let ping_key = keys.bench_ping();
+    let pong_key = keys.bench_pong();
     let echo = args.open("bench-echo").await?;
     let echo_pub = echo
         .declare_publisher(pong_key.clone())

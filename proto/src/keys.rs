@@ -134,6 +134,15 @@ impl Keys {
         format!("swarm/{}/coordinator/health", self.ns)
     }
 
+    /// `swarm/{ns}/bench/ping` and `.../pong` — the bare ping-pong of `swarm bench lockstep`.
+    pub fn bench_ping(&self) -> String {
+        format!("swarm/{}/bench/ping", self.ns)
+    }
+
+    pub fn bench_pong(&self) -> String {
+        format!("swarm/{}/bench/pong", self.ns)
+    }
+
     /// Parse the agent id out of a concrete agent key
     /// (`swarm/{ns}/agent/{id}/...` or `swarm/{ns}/alive/agent/{id}`).
     pub fn agent_id_of(&self, key: &str) -> Option<AgentId> {
@@ -177,6 +186,8 @@ mod tests {
             ("control", k.plant_control()),
             ("capt", k.coordinator_capt()),
             ("health", k.coordinator_health()),
+            ("ping", k.bench_ping()),
+            ("pong", k.bench_pong()),
         ]
     }
 
