@@ -99,8 +99,10 @@ pub fn mission_commands(scenario: &Scenario, entry: &VehicleEntry) -> Vec<(f64, 
         .mission
         .iter()
         .filter(|m| m.agents.includes(entry.id))
-        .map(|m| {
+        .filter_map(|m| {
             let cmd = match &m.action {
+                // run by the launcher, which sends each agent its trajectory
+                MissionAction::Capt { .. } => return None,
                 MissionAction::Takeoff {
                     height_m,
                     duration_s,
@@ -151,7 +153,7 @@ pub fn mission_commands(scenario: &Scenario, entry: &VehicleEntry) -> Vec<(f64, 
                     ramp_s: *ramp_s,
                 },
             };
-            (m.at_s, cmd)
+            Some((m.at_s, cmd))
         })
         .collect();
     out.sort_by(|a, b| a.0.total_cmp(&b.0));

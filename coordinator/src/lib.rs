@@ -5,6 +5,7 @@
 
 pub mod assignment;
 pub mod capt;
+pub mod query;
 
 #[cfg(feature = "runtime")]
 pub mod service;

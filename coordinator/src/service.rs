@@ -1,32 +1,124 @@
-//! The coordinator's Zenoh service: a liveliness token and the health
-//! queryable `swarm/{ns}/coordinator/health`.
+//! The coordinator's Zenoh service: a liveliness token, the CAPT queryable
+//! `swarm/{ns}/coordinator/capt` (CONTRACT.md) and the health queryable
+//! `swarm/{ns}/coordinator/health`.
 //!
-//! Queries are answered from callbacks that only decode and hand the work to
-//! tokio, so a slow request never blocks the Zenoh runtime.
+//! Query callbacks only copy the payload and hand it to our own tokio
+//! runtime; the solver runs on tokio's blocking pool, at most
+//! `--max-concurrent` solves at a time (the rest wait their turn), so a
+//! 10,000-robot request never blocks the Zenoh runtime or other queries'
+//! replies.
 
+use crate::query::{answer, QueryConfig};
 use anyhow::{anyhow, Context, Result};
+use std::sync::Arc;
 use std::time::Instant;
 use swarm_net::NetArgs;
-use swarm_proto::coordinator::Health;
+use swarm_proto::coordinator::{ErrorReply, Health};
 use swarm_proto::{encode, SCHEMA_VERSION};
+use tokio::sync::Semaphore;
 
 #[derive(clap::Parser, Debug)]
 #[command(
     name = "swarm-coordinator",
     version,
-    about = "The swarm's optional coordinator (health query)"
+    about = "The swarm's optional coordinator: CAPT assignments as a Zenoh query"
 )]
 pub struct CoordinatorArgs {
     #[command(flatten)]
     pub net: NetArgs,
+    /// Largest number of robots (starts) accepted in a CAPT request.
+    #[arg(long, default_value_t = crate::capt::DEFAULT_MAX_ROBOTS)]
+    pub max_robots: usize,
+    /// Largest number of goals accepted in a CAPT request.
+    #[arg(long, default_value_t = crate::capt::DEFAULT_MAX_GOALS)]
+    pub max_goals: usize,
+    /// Largest CAPT request payload, bytes.
+    #[arg(long, default_value_t = crate::query::DEFAULT_MAX_PAYLOAD_BYTES)]
+    pub max_payload_bytes: usize,
+    /// Solves run at the same time (default: the number of cores).
+    #[arg(long)]
+    pub max_concurrent: Option<usize>,
 }
 
 pub async fn run(args: CoordinatorArgs) -> Result<()> {
     let keys = args.net.keys()?;
     let session = args.net.open("coordinator").await?;
     let started = Instant::now();
+    let rt = tokio::runtime::Handle::current();
+    let mut config = QueryConfig {
+        max_payload_bytes: args.max_payload_bytes,
+        ..QueryConfig::default()
+    };
+    config.capt.max_robots = args.max_robots;
+    config.capt.max_goals = args.max_goals;
+    let config = Arc::new(config);
+    let permits = args
+        .max_concurrent
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()))
+        .max(1);
+    let solves = Arc::new(Semaphore::new(permits));
+
+    let capt_key = keys.coordinator_capt();
     let health_key = keys.coordinator_health();
-    let serves = vec![health_key.clone()];
+    let serves = vec![capt_key.clone(), health_key.clone()];
+
+    let capt_rt = rt.clone();
+    let _capt = session
+        .declare_queryable(&capt_key)
+        .callback(move |q| {
+            let bytes = q
+                .payload()
+                .map(|p| p.to_bytes().into_owned())
+                .unwrap_or_default();
+            let (config, solves) = (config.clone(), solves.clone());
+            capt_rt.spawn(async move {
+                let received = Instant::now();
+                let outcome = match solves.acquire_owned().await {
+                    Ok(permit) => {
+                        let solved = tokio::task::spawn_blocking(move || {
+                            let _permit = permit;
+                            answer(&bytes, &config)
+                        })
+                        .await;
+                        solved.unwrap_or_else(|e| Err(format!("internal error: solver task: {e}")))
+                    }
+                    Err(e) => Err(format!("internal error: {e}")),
+                };
+                let sent = match outcome {
+                    Ok(reply) => {
+                        tracing::info!(
+                            robots = reply.assignment.len(),
+                            solve_ms = reply.solve_time_s * 1e3,
+                            total_ms = received.elapsed().as_secs_f64() * 1e3,
+                            certified = reply.certified,
+                            safe = reply.safe,
+                            "capt query answered"
+                        );
+                        match encode(&reply) {
+                            Ok(b) => q.reply(q.key_expr().clone(), b).await,
+                            Err(e) => {
+                                tracing::error!(reason = %e, "encoding the capt reply");
+                                return;
+                            }
+                        }
+                    }
+                    Err(error) => {
+                        tracing::warn!(%error, "capt query refused");
+                        match encode(&ErrorReply { error }) {
+                            Ok(b) => q.reply_err(b).await,
+                            Err(_) => return,
+                        }
+                    }
+                };
+                if let Err(e) = sent {
+                    tracing::warn!(reason = %e, "capt reply failed");
+                }
+            });
+        })
+        .await
+        .map_err(|e| anyhow!("declaring {capt_key}: {e}"))?;
+
+    let health_rt = rt.clone();
     let _health = session
         .declare_queryable(&health_key)
         .callback(move |q| {
@@ -38,7 +130,7 @@ pub async fn run(args: CoordinatorArgs) -> Result<()> {
                 serves: serves.clone(),
             };
             let key = q.key_expr().clone();
-            tokio::spawn(async move {
+            health_rt.spawn(async move {
                 if let Ok(bytes) = encode(&h) {
                     if let Err(e) = q.reply(key, bytes).await {
                         tracing::warn!(reason = %e, "health reply failed");
@@ -53,7 +145,7 @@ pub async fn run(args: CoordinatorArgs) -> Result<()> {
         .declare_token(keys.coordinator_alive())
         .await
         .map_err(|e| anyhow!("declaring liveliness: {e}"))?;
-    tracing::info!(health = %health_key, "coordinator serving");
+    tracing::info!(capt = %capt_key, health = %health_key, solvers = permits, "coordinator serving");
     let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
         .context("installing the SIGTERM handler")?;
     tokio::select! {

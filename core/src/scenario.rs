@@ -303,9 +303,29 @@ pub enum MissionAction {
         #[serde(default)]
         relative: bool,
     },
+    /// Executed by the launcher, not by the agents: at `at_s` it reads the
+    /// live agents' states, asks the coordinator's CAPT service to assign
+    /// them to `goals_m` (absolute, m) and sends each its synchronised
+    /// straight line, starting `lead_s` seconds of simulation time later.
+    /// `agents` is ignored: every live multirotor agent in `hover` or `track` mode takes part.
+    Capt {
+        goals_m: Vec<[f64; 3]>,
+        /// Robot radius `R` of the CAPT separation guarantee, m.
+        radius_m: f64,
+        /// Speed limit, m/s (the coordinator's default without it).
+        #[serde(default)]
+        v_max_m_s: Option<f64>,
+        /// Simulation time between the query and the common start, s.
+        #[serde(default = "default_capt_lead")]
+        lead_s: f64,
+    },
 }
 
 fn default_ramp() -> f64 {
+    1.0
+}
+
+fn default_capt_lead() -> f64 {
     1.0
 }
 
@@ -454,6 +474,26 @@ impl Scenario {
         for (i, m) in self.mission.iter().enumerate() {
             if !(m.at_s.is_finite() && m.at_s >= 0.0) {
                 return bad(format!("mission[{i}].at_s must be >= 0"));
+            }
+            if let MissionAction::Capt {
+                goals_m,
+                radius_m,
+                v_max_m_s,
+                lead_s,
+            } = &m.action
+            {
+                if goals_m.iter().flatten().any(|x| !x.is_finite()) {
+                    return bad(format!("mission[{i}] (capt): goals_m must be finite"));
+                }
+                if !(radius_m.is_finite() && *radius_m > 0.0) {
+                    return bad(format!("mission[{i}] (capt): radius_m must be > 0"));
+                }
+                if v_max_m_s.is_some_and(|v| !(v.is_finite() && v > 0.0)) {
+                    return bad(format!("mission[{i}] (capt): v_max_m_s must be > 0"));
+                }
+                if !(lead_s.is_finite() && *lead_s > 0.0) {
+                    return bad(format!("mission[{i}] (capt): lead_s must be > 0"));
+                }
             }
             if let AgentSelector::Named(s) = &m.agents {
                 if s != "all" {

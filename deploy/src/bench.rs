@@ -165,3 +165,102 @@ pub async fn lockstep(b: LockstepBench) -> Result<String> {
     }
     Ok(table)
 }
+
+/// `swarm bench capt-query`: the CAPT query round trip through Zenoh to a
+/// coordinator child on loopback, beside the same solve in this process, on
+/// `M = N` uniform random points in the unit cube (the instances of
+/// `coordinator/benches/capt.rs`). Medians over `reps`.
+pub async fn capt_query(sizes: &[usize], reps: usize) -> Result<String> {
+    use rand::{Rng, SeedableRng};
+    use swarm_proto::coordinator::CaptRequest;
+    let reps = reps.max(1);
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .context("finding a free port")?;
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let ns = format!("bench-capt-{}", std::process::id());
+    crate::binaries::ensure_built(false)?;
+    let coord_bin = crate::binaries::locate("swarm-coordinator")?;
+    let log = std::env::temp_dir().join(format!("{ns}-coordinator.log"));
+    let args: Vec<String> = ["--ns", &ns, "--listen", &endpoint]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    let mut fleet = crate::children::Fleet::default();
+    fleet.push(crate::children::spawn(
+        "coordinator",
+        &coord_bin,
+        &args,
+        &log,
+        false,
+    )?);
+    let net = NetArgs {
+        ns: ns.clone(),
+        connect: vec![endpoint.clone()],
+        ..Default::default()
+    };
+    let keys = net.keys()?;
+    // the coordinator may take a moment to listen: retry the session
+    let mut session = None;
+    for _ in 0..50 {
+        match net.open("bench-capt").await {
+            Ok(s) => {
+                session = Some(s);
+                break;
+            }
+            Err(_) => tokio::time::sleep(Duration::from_millis(100)).await,
+        }
+    }
+    let session = session.ok_or_else(|| anyhow!("cannot reach the coordinator at {endpoint}"))?;
+    let mut table = String::from(
+        "| N | solve in process, median ms | coordinator's solve, median ms | query round trip, median ms | round trip / in-process solve | certified |\n|---:|---:|---:|---:|---:|:---:|\n",
+    );
+    let result: Result<()> = async {
+        for &n in sizes {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(n as u64);
+            let mut cloud =
+                || -> Vec<[f64; 3]> { (0..n).map(|_| [rng.gen(), rng.gen(), rng.gen()]).collect() };
+            let (starts, goals) = (cloud(), cloud());
+            let req = CaptRequest {
+                starts: starts.iter().map(|p| p.to_vec()).collect(),
+                goals: goals.iter().map(|p| p.to_vec()).collect(),
+                radius: 0.001,
+                v_max: Some(1.0),
+            };
+            let mut local = Vec::new();
+            for _ in 0..reps {
+                let t = Instant::now();
+                let s = swarm_coordinator::capt::solve(&starts, &goals, 0.001, Some(1.0))
+                    .map_err(|e| anyhow!("{e}"))?;
+                local.push(t.elapsed().as_secs_f64() * 1e3);
+                std::hint::black_box(s);
+            }
+            let (mut trip, mut remote, mut certified) = (Vec::new(), Vec::new(), true);
+            for _ in 0..reps {
+                let t = Instant::now();
+                let r = crate::capt_dispatch::query(&session, &keys, &req, Duration::from_secs(60))
+                    .await?;
+                trip.push(t.elapsed().as_secs_f64() * 1e3);
+                remote.push(r.solve_time_s * 1e3);
+                certified &= r.certified;
+            }
+            let (l, _) = pct(&mut local);
+            let (rm, _) = pct(&mut remote);
+            let (tr, _) = pct(&mut trip);
+            let row = format!(
+                "| {n} | {l:.1} | {rm:.1} | {tr:.1} | {:.2} | {certified} |",
+                tr / l
+            );
+            eprintln!("  {row}");
+            table.push_str(&row);
+            table.push('\n');
+        }
+        Ok(())
+    }
+    .await;
+    let _ = session.close().await;
+    fleet.shutdown(Duration::from_secs(3)).await;
+    result?;
+    Ok(table)
+}

@@ -3,12 +3,13 @@
 //! the run summary.
 
 use crate::binaries;
+use crate::capt_dispatch::{self, DispatchRequest, Dispatched, StateCache};
 use crate::children::{self, Fleet};
 use crate::summary::{agent_table, Summary};
 use anyhow::{anyhow, bail, Context, Result};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
-use swarm_core::scenario::Scenario;
+use swarm_core::scenario::{MissionAction, Scenario};
 use swarm_net::NetArgs;
 use swarm_proto::plant::{Clock, PlantReport};
 use tokio::io::AsyncReadExt;
@@ -106,6 +107,39 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
         toml::to_string_pretty(&scenario).context("serialising the scenario")?,
     )?;
 
+    // `capt` mission steps are run here, by querying the coordinator.
+    let mut capt_steps: Vec<(f64, DispatchRequest)> = scenario
+        .mission
+        .iter()
+        .filter_map(|m| match &m.action {
+            MissionAction::Capt {
+                goals_m,
+                radius_m,
+                v_max_m_s,
+                lead_s,
+            } => Some((
+                m.at_s,
+                DispatchRequest {
+                    goals: goals_m.clone(),
+                    radius_m: *radius_m,
+                    v_max_m_s: *v_max_m_s,
+                    lead_s: *lead_s,
+                    query_timeout: Duration::from_secs(30),
+                    state_timeout: Duration::from_secs(5),
+                },
+            )),
+            _ => None,
+        })
+        .collect();
+    capt_steps.sort_by(|a, b| a.0.total_cmp(&b.0));
+    capt_steps.reverse(); // pop() gives the earliest
+    if !capt_steps.is_empty() && opts.no_coordinator {
+        bail!(
+            "scenario {} has capt steps: it needs the coordinator (drop --no-coordinator)",
+            scenario.name
+        );
+    }
+
     binaries::ensure_built(opts.no_build)?;
     let plant_bin = binaries::locate("swarm-plant")?;
     let agent_bin = binaries::locate("swarm-agent")?;
@@ -150,6 +184,10 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
             .await
             .map_err(|e| anyhow!("subscribing to the plant clock: {e}"))?
     };
+
+    let states = std::sync::Arc::new(StateCache::new(&session, &keys).await?);
+    let mut dispatches: Vec<Dispatched> = Vec::new();
+    let mut pending: Option<tokio::task::JoinHandle<Result<Dispatched>>> = None;
 
     let mut plant_args = vec!["run".to_string(), "--scenario".into(), scen.clone()];
     plant_args.extend(["--rate".into(), opts.rate.clone()]);
@@ -244,6 +282,34 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
         if plant_done {
             break None;
         }
+        if pending.as_ref().is_some_and(|h| h.is_finished()) {
+            if let Some(h) = pending.take() {
+                match h.await {
+                    Ok(Ok(d)) => {
+                        eprintln!(
+                            "  capt: {} agents assigned (certified {}, safe {}), start t = {:.2} s, duration {:.2} s, min separation {:.3} m, query {:.1} ms",
+                            d.ids.len(), d.certified, d.safe, d.t0_s, d.duration_s, d.min_separation_m, d.query_wall_s * 1e3
+                        );
+                        dispatches.push(d);
+                    }
+                    Ok(Err(e)) => break Some(format!("capt step failed: {e:#}")),
+                    Err(e) => break Some(format!("capt step failed: {e}")),
+                }
+            }
+        }
+        let t_now = clock.lock().ok().and_then(|g| g.as_ref().map(|c| c.t));
+        if pending.is_none()
+            && capt_steps
+                .last()
+                .is_some_and(|(at, _)| t_now.is_some_and(|t| t >= *at))
+        {
+            if let Some((_, req)) = capt_steps.pop() {
+                let (session, keys, states) = (session.clone(), keys.clone(), states.clone());
+                pending = Some(tokio::spawn(async move {
+                    capt_dispatch::dispatch(&session, &keys, &states, &req).await
+                }));
+            }
+        }
         if opts.progress && last_progress.elapsed() > Duration::from_secs(2) {
             last_progress = Instant::now();
             if let Some(c) = clock.lock().ok().and_then(|g| g.clone()) {
@@ -274,6 +340,19 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
         bail!(
             "run failed: {msg}\n  last plant log lines:\n    {tail}\n  logs in {}",
             run_dir.display()
+        );
+    }
+
+    if !dispatches.is_empty() {
+        std::fs::write(
+            run_dir.join("capt-dispatch.json"),
+            serde_json::to_string_pretty(&dispatches)?,
+        )?;
+    }
+    if !capt_steps.is_empty() {
+        eprintln!(
+            "warning: {} capt step(s) never ran (the run ended first)",
+            capt_steps.len()
         );
     }
 

@@ -2,9 +2,11 @@
 
 mod bench;
 mod binaries;
+mod capt_dispatch;
 mod children;
 mod launcher;
 mod plot;
+mod query;
 mod summary;
 
 use anyhow::{bail, Result};
@@ -62,6 +64,32 @@ enum Cmd {
         #[command(subcommand)]
         what: BenchCmd,
     },
+    /// Assign the live airborne agents of a running swarm to goals with the
+    /// coordinator's CAPT service and send each its trajectory.
+    Capt {
+        #[command(flatten)]
+        net: NetArgs,
+        /// Goals: JSON `[[x,y,z], ...]` (or `{"goals": ...}`) or TOML `goals = [...]`, m.
+        #[arg(long)]
+        goals: PathBuf,
+        /// Robot radius R of the CAPT separation guarantee, m.
+        #[arg(long, default_value_t = 0.15)]
+        radius: f64,
+        /// Speed limit, m/s (the coordinator's default, 1 m/s, without it).
+        #[arg(long)]
+        v_max: Option<f64>,
+        /// Simulation time from now to the common start, s.
+        #[arg(long, default_value_t = 1.0)]
+        lead: f64,
+        /// Print the dispatched plan as JSON on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Ask the coordinator (CAPT or health) and print the reply as JSON.
+    Query {
+        #[command(subcommand)]
+        what: QueryCmd,
+    },
     /// Run a scenario file (a path, or a name in deploy/scenarios/).
     Up {
         #[arg(long)]
@@ -72,6 +100,41 @@ enum Cmd {
         #[command(flatten)]
         run: RunArgs,
     },
+}
+
+#[derive(Subcommand, Debug)]
+enum QueryCmd {
+    /// CAPT assignment: `--request FILE` with `{"starts", "goals", "radius", "v_max"}` (JSON).
+    Capt {
+        #[command(flatten)]
+        net: NetArgs,
+        #[arg(long)]
+        request: PathBuf,
+        /// Reply timeout, s.
+        #[arg(long, default_value_t = 30.0)]
+        timeout: f64,
+    },
+    /// The coordinator's health.
+    Health {
+        #[command(flatten)]
+        net: NetArgs,
+        /// Reply timeout, s.
+        #[arg(long, default_value_t = 5.0)]
+        timeout: f64,
+    },
+}
+
+/// Operator commands talk to a running swarm: `swarm up`'s router by default.
+fn operator_net(mut net: NetArgs) -> NetArgs {
+    if net.connect.is_empty() && net.listen.is_empty() {
+        net.connect.push(launcher::DEFAULT_LISTEN.to_string());
+    }
+    net
+}
+
+fn timeout_of(s: f64) -> Result<std::time::Duration> {
+    std::time::Duration::try_from_secs_f64(s)
+        .map_err(|_| anyhow::anyhow!("--timeout must be a positive number of seconds, got {s}"))
 }
 
 #[derive(Subcommand, Debug)]
@@ -91,6 +154,15 @@ enum BenchCmd {
         control_hz: f64,
         #[arg(long, default_value = "runs")]
         out: PathBuf,
+    },
+    /// CAPT query round trip through Zenoh (a coordinator child on loopback) beside the same solve in process.
+    CaptQuery {
+        /// Robot counts (M = N goals, unit cube), comma separated.
+        #[arg(long, default_value = "1000", value_delimiter = ',')]
+        robots: Vec<usize>,
+        /// Repetitions per size (the median is reported).
+        #[arg(long, default_value_t = 7)]
+        reps: usize,
     },
 }
 
@@ -183,6 +255,62 @@ fn main() {
         match cli.command {
             Cmd::Demo { agents, run } => {
                 run_and_report(scenarios_dir().join("demo.toml"), Some(agents), run).await
+            }
+            Cmd::Query {
+                what: QueryCmd::Capt { net, request, timeout },
+            } => {
+                println!("{}", query::capt(&operator_net(net), &request, timeout_of(timeout)?).await?);
+                Ok(true)
+            }
+            Cmd::Query {
+                what: QueryCmd::Health { net, timeout },
+            } => {
+                println!("{}", query::health(&operator_net(net), timeout_of(timeout)?).await?);
+                Ok(true)
+            }
+            Cmd::Capt {
+                net,
+                goals,
+                radius,
+                v_max,
+                lead,
+                json,
+            } => {
+                let net = operator_net(net);
+                let goals = capt_dispatch::read_goals(&goals)?;
+                let keys = net.keys()?;
+                let session = net.open("swarm-capt").await?;
+                let cache = capt_dispatch::StateCache::new(&session, &keys).await?;
+                let d = capt_dispatch::dispatch(
+                    &session,
+                    &keys,
+                    &cache,
+                    &capt_dispatch::DispatchRequest {
+                        goals,
+                        radius_m: radius,
+                        v_max_m_s: v_max,
+                        lead_s: lead,
+                        query_timeout: std::time::Duration::from_secs(30),
+                        state_timeout: std::time::Duration::from_secs(5),
+                    },
+                )
+                .await?;
+                eprintln!(
+                    "capt: {} agents assigned (certified {}, safe {}), start t = {:.2} s, duration {:.2} s, min separation {:.3} m",
+                    d.ids.len(), d.certified, d.safe, d.t0_s, d.duration_s, d.min_separation_m
+                );
+                if json {
+                    println!("{}", serde_json::to_string(&d)?);
+                }
+                drop(cache);
+                let _ = session.close().await;
+                Ok(true)
+            }
+            Cmd::Bench {
+                what: BenchCmd::CaptQuery { robots, reps },
+            } => {
+                println!("{}", bench::capt_query(&robots, reps).await?);
+                Ok(true)
             }
             Cmd::Bench {
                 what:

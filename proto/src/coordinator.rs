@@ -4,10 +4,14 @@
 use serde::{Deserialize, Serialize};
 
 /// `swarm/{ns}/coordinator/capt` request (CONTRACT.md).
+///
+/// Points are rows of 3 coordinates `[x, y, z]`, m (rows of 2 are accepted
+/// as `z = 0`); the rows are kept as vectors on the wire so that a row of
+/// the wrong length gets an error naming it instead of a decode failure.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CaptRequest {
-    pub starts: Vec<[f64; 3]>,
-    pub goals: Vec<[f64; 3]>,
+    pub starts: Vec<Vec<f64>>,
+    pub goals: Vec<Vec<f64>>,
     /// Robot radius R, m.
     pub radius: f64,
     /// Speed limit, m/s.
@@ -23,6 +27,13 @@ pub struct CaptReply {
     pub duration_s: f64,
     pub min_separation_m: f64,
     pub safe: bool,
+    /// Beyond the contract: whether the dual certificate proved the
+    /// assignment optimal over all start-goal pairs.
+    #[serde(default)]
+    pub certified: bool,
+    /// Beyond the contract: the solver's wall time on the coordinator, s.
+    #[serde(default)]
+    pub solve_time_s: f64,
 }
 
 /// Error payload of `reply_err` (CONTRACT.md).

@@ -247,8 +247,8 @@ fn every_message_round_trips_with_named_fields() {
         );
     }
     let capt = CaptRequest {
-        starts: vec![[0.0; 3]],
-        goals: vec![[1.0; 3]],
+        starts: vec![vec![0.0; 3]],
+        goals: vec![vec![1.0; 3]],
         radius: 0.1,
         v_max: None,
     };

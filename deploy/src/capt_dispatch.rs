@@ -1,0 +1,344 @@
+//! CAPT dispatch: take the live agents' positions from their state keys,
+//! ask the coordinator's `capt` queryable (CONTRACT.md) for the assignment,
+//! and send every agent its synchronised straight line as a
+//! `follow_trajectory` command that starts at a common simulation time.
+//!
+//! Used by `swarm capt --goals FILE` against a running swarm and by the
+//! launcher for a scenario's `capt` mission step. Agents that join or leave
+//! between the query and the dispatch are handled by re-planning with the
+//! new set (up to [`MAX_PLANS`] times), so every live agent gets a plan
+//! from the same solve, or none does.
+
+use anyhow::{anyhow, bail, Context, Result};
+use nalgebra::Vector3;
+use serde::Serialize;
+use std::collections::{BTreeMap, BTreeSet};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use swarm_core::so3;
+use swarm_proto::agent_state::AgentState;
+use swarm_proto::coordinator::{CaptReply, CaptRequest, ErrorReply};
+use swarm_proto::keys::{AgentId, Keys};
+use swarm_proto::operator::{AgentCommand, CommandKind};
+use swarm_proto::trajectory::Trajectory;
+use swarm_proto::{decode, encode, SCHEMA_VERSION};
+use zenoh::Session;
+
+/// Plans attempted when the set of live agents keeps changing.
+pub const MAX_PLANS: usize = 3;
+
+/// What to dispatch.
+#[derive(Debug, Clone)]
+pub struct DispatchRequest {
+    /// Goal positions, m (at least as many as live agents).
+    pub goals: Vec<[f64; 3]>,
+    /// Robot radius for the CAPT guarantee, m.
+    pub radius_m: f64,
+    pub v_max_m_s: Option<f64>,
+    /// Simulation time between the newest agent state and the common start, s.
+    pub lead_s: f64,
+    /// Wall time allowed for the coordinator's reply.
+    pub query_timeout: Duration,
+    /// Wall time allowed to hear every live agent's state.
+    pub state_timeout: Duration,
+}
+
+/// A dispatched plan (also written as `capt-dispatch.json`).
+#[derive(Debug, Clone, Serialize)]
+pub struct Dispatched {
+    /// Common start time of the trajectories, s of simulation time.
+    pub t0_s: f64,
+    pub duration_s: f64,
+    pub radius_m: f64,
+    pub cost_m2: f64,
+    pub min_separation_m: f64,
+    pub safe: bool,
+    pub certified: bool,
+    /// Agent ids, in the order of `starts`.
+    pub ids: Vec<AgentId>,
+    pub starts: Vec<[f64; 3]>,
+    /// Goal assigned to each agent (same order as `ids`).
+    pub goals: Vec<[f64; 3]>,
+    /// Goal index (into the request's goal list) of each agent.
+    pub assignment: Vec<usize>,
+    /// Times the set of live agents changed and the plan was redone.
+    pub replans: usize,
+    /// Wall time of the coordinator query (round trip), s.
+    pub query_wall_s: f64,
+    /// Solver time reported by the coordinator, s.
+    pub solve_s: f64,
+}
+
+/// Ids of the live agents (liveliness tokens).
+async fn live_agents(session: &Session, keys: &Keys) -> Result<BTreeSet<AgentId>> {
+    let replies = session
+        .liveliness()
+        .get(keys.agent_alive_all())
+        .timeout(Duration::from_secs(2))
+        .await
+        .map_err(|e| anyhow!("asking for live agents: {e}"))?;
+    let mut ids = BTreeSet::new();
+    while let Ok(r) = replies.recv_async().await {
+        if let Ok(s) = r.result() {
+            if let Some(id) = keys.agent_id_of(s.key_expr().as_str()) {
+                ids.insert(id);
+            }
+        }
+    }
+    Ok(ids)
+}
+
+/// Latest state of every agent, kept fresh by a subscriber.
+pub struct StateCache {
+    states: Arc<Mutex<BTreeMap<AgentId, AgentState>>>,
+    _sub: zenoh::pubsub::Subscriber<()>,
+}
+
+impl StateCache {
+    pub async fn new(session: &Session, keys: &Keys) -> Result<Self> {
+        let states = Arc::new(Mutex::new(BTreeMap::new()));
+        let s2 = states.clone();
+        let _sub = session
+            .declare_subscriber(keys.agent_state_all())
+            .callback(move |s| {
+                if let Ok(st) = decode::<AgentState>(&s.payload().to_bytes()) {
+                    let fresh = st.t.is_finite() && st.p.iter().all(|x| x.is_finite());
+                    if let (true, Ok(mut g)) = (fresh, s2.lock()) {
+                        g.insert(st.id, st);
+                    }
+                }
+            })
+            .await
+            .map_err(|e| anyhow!("subscribing to agent states: {e}"))?;
+        Ok(Self { states, _sub })
+    }
+
+    fn snapshot(&self) -> BTreeMap<AgentId, AgentState> {
+        self.states.lock().map(|g| g.clone()).unwrap_or_default()
+    }
+
+    /// States of all of `ids`, waiting up to `timeout` for the missing ones.
+    async fn states_of(
+        &self,
+        ids: &BTreeSet<AgentId>,
+        timeout: Duration,
+    ) -> Result<BTreeMap<AgentId, AgentState>> {
+        let until = Instant::now() + timeout;
+        loop {
+            let snap = self.snapshot();
+            let missing: Vec<AgentId> = ids
+                .iter()
+                .filter(|i| !snap.contains_key(i))
+                .copied()
+                .collect();
+            if missing.is_empty() {
+                return Ok(snap.into_iter().filter(|(i, _)| ids.contains(i)).collect());
+            }
+            if Instant::now() > until {
+                bail!("no state heard from live agents {missing:?} within {timeout:?}");
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
+}
+
+/// One CAPT query; the coordinator's `{error}` reply becomes an error.
+pub async fn query(
+    session: &Session,
+    keys: &Keys,
+    req: &CaptRequest,
+    timeout: Duration,
+) -> Result<CaptReply> {
+    let bytes = encode(req)?;
+    let replies = session
+        .get(keys.coordinator_capt())
+        .payload(bytes)
+        .timeout(timeout)
+        .await
+        .map_err(|e| anyhow!("querying {}: {e}", keys.coordinator_capt()))?;
+    match replies.recv_async().await {
+        Ok(r) => match r.result() {
+            Ok(s) => swarm_proto::codec::decode_unversioned::<CaptReply>(&s.payload().to_bytes())
+                .context("decoding the coordinator's reply"),
+            Err(e) => {
+                let why =
+                    swarm_proto::codec::decode_unversioned::<ErrorReply>(&e.payload().to_bytes())
+                        .map(|r| r.error)
+                        .unwrap_or_else(|_| "unreadable error reply".into());
+                bail!("the coordinator refused the request: {why}")
+            }
+        },
+        Err(_) => bail!(
+            "no reply from {} within {timeout:?} (is the coordinator running?)",
+            keys.coordinator_capt()
+        ),
+    }
+}
+
+/// Plan with the live airborne agents and send each its trajectory.
+pub async fn dispatch(
+    session: &Session,
+    keys: &Keys,
+    cache: &StateCache,
+    req: &DispatchRequest,
+) -> Result<Dispatched> {
+    let mut replans = 0;
+    loop {
+        let live = live_agents(session, keys).await?;
+        let states = cache.states_of(&live, req.state_timeout).await?;
+        let flying: Vec<(&AgentId, &AgentState)> = states
+            .iter()
+            .filter(|(_, s)| s.kind == "multirotor" && matches!(s.mode.as_str(), "hover" | "track"))
+            .collect();
+        if flying.is_empty() {
+            bail!(
+                "no multirotor agent in hover or track to dispatch ({} live: {})",
+                live.len(),
+                states
+                    .iter()
+                    .map(|(i, s)| format!("{i} {}", s.mode))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
+        let ids: Vec<AgentId> = flying.iter().map(|(i, _)| **i).collect();
+        let starts: Vec<[f64; 3]> = flying.iter().map(|(_, s)| s.p).collect();
+        let creq = CaptRequest {
+            starts: starts.iter().map(|p| p.to_vec()).collect(),
+            goals: req.goals.iter().map(|p| p.to_vec()).collect(),
+            radius: req.radius_m,
+            v_max: req.v_max_m_s,
+        };
+        let t_q = Instant::now();
+        let reply = query(session, keys, &creq, req.query_timeout).await?;
+        let query_wall_s = t_q.elapsed().as_secs_f64();
+        if reply.assignment.len() != ids.len()
+            || reply.assignment.iter().any(|&j| j >= req.goals.len())
+        {
+            bail!("the coordinator's assignment does not match the request");
+        }
+        let now = live_agents(session, keys).await?;
+        if now != live {
+            replans += 1;
+            if replans >= MAX_PLANS {
+                bail!("the set of live agents changed during each of {MAX_PLANS} plans");
+            }
+            tracing::info!(
+                before = live.len(),
+                after = now.len(),
+                "agents joined or left: re-planning"
+            );
+            continue;
+        }
+        let t_newest = flying
+            .iter()
+            .map(|(_, s)| s.t)
+            .fold(f64::NEG_INFINITY, f64::max);
+        let t0_s = t_newest + req.lead_s;
+        let goals: Vec<[f64; 3]> = reply.assignment.iter().map(|&j| req.goals[j]).collect();
+        for (k, (id, st)) in flying.iter().enumerate() {
+            let yaw = so3::quat_from_wxyz(st.q_wxyz)
+                .map(|q| so3::yaw_of(&q))
+                .unwrap_or(0.0);
+            let traj = Trajectory::line(
+                t0_s,
+                Vector3::from(starts[k]),
+                Vector3::from(goals[k]),
+                yaw,
+                reply.duration_s,
+            );
+            let cmd = AgentCommand {
+                schema: SCHEMA_VERSION,
+                at_t: Some(t0_s),
+                command: CommandKind::FollowTrajectory { trajectory: traj },
+            };
+            session
+                .put(keys.agent_command(**id), encode(&cmd)?)
+                .await
+                .map_err(|e| anyhow!("sending agent {id} its trajectory: {e}"))?;
+        }
+        return Ok(Dispatched {
+            t0_s,
+            duration_s: reply.duration_s,
+            radius_m: req.radius_m,
+            cost_m2: reply.cost,
+            min_separation_m: reply.min_separation_m,
+            safe: reply.safe,
+            certified: reply.certified,
+            ids,
+            starts,
+            goals,
+            assignment: reply.assignment,
+            replans,
+            query_wall_s,
+            solve_s: reply.solve_time_s,
+        });
+    }
+}
+
+/// Goals from a file: JSON `[[x,y,z], ...]` or `{ "goals": [[x,y,z], ...] }`,
+/// or TOML `goals = [[x,y,z], ...]`.
+pub fn read_goals(path: &std::path::Path) -> Result<Vec<[f64; 3]>> {
+    #[derive(serde::Deserialize)]
+    struct File {
+        goals: Vec<[f64; 3]>,
+    }
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let goals = if path.extension().is_some_and(|e| e == "toml") {
+        toml::from_str::<File>(&text)
+            .with_context(|| format!("{}: expected goals = [[x, y, z], ...]", path.display()))?
+            .goals
+    } else {
+        match serde_json::from_str::<Vec<[f64; 3]>>(&text) {
+            Ok(g) => g,
+            Err(_) => {
+                serde_json::from_str::<File>(&text)
+                    .with_context(|| {
+                        format!(
+                            "{}: expected [[x, y, z], ...] or {{\"goals\": [[x, y, z], ...]}}",
+                            path.display()
+                        )
+                    })?
+                    .goals
+            }
+        }
+    };
+    if goals.is_empty() {
+        bail!("{}: no goals", path.display());
+    }
+    if let Some(i) = goals.iter().position(|g| g.iter().any(|x| !x.is_finite())) {
+        bail!("{}: goal {i} is not finite", path.display());
+    }
+    Ok(goals)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn goal_files_in_every_format() {
+        let dir = std::env::temp_dir().join(format!("capt-goals-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let cases = [
+            ("a.json", "[[1,2,3],[4,5,6.5]]"),
+            ("b.json", "{\"goals\": [[1,2,3],[4,5,6.5]]}"),
+            ("c.toml", "goals = [[1.0,2.0,3.0],[4.0,5.0,6.5]]"),
+        ];
+        for (name, text) in cases {
+            let p = dir.join(name);
+            std::fs::write(&p, text).unwrap();
+            assert_eq!(
+                read_goals(&p).unwrap(),
+                vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.5]],
+                "{name}"
+            );
+        }
+        let p = dir.join("bad.json");
+        std::fs::write(&p, "[[1,2]]").unwrap();
+        let e = format!("{:#}", read_goals(&p).unwrap_err());
+        assert!(e.contains("expected"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
