@@ -33,6 +33,64 @@ pub fn validate_chunk(what: &'static str, s: &str) -> Result<(), KeyError> {
 /// Agent identifier: a small unsigned integer, unique within a namespace.
 pub type AgentId = u32;
 
+/// Index of a spatial cell: `floor(x / cell)` per axis.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct CellIndex {
+    pub i: i64,
+    pub j: i64,
+    pub k: i64,
+}
+
+/// Whether neighbour cells are searched in 3-D (27) or in the robot's own
+/// horizontal layer only (9).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CellDims {
+    Spatial,
+    Planar,
+}
+
+/// Largest |coordinate / cell| accepted (keeps the index exact in f64 and
+/// the key short).
+pub const MAX_CELL_INDEX: f64 = 1.0e9;
+
+impl CellIndex {
+    /// The cell containing `p` for cubes of side `cell_m`; `floor` makes it
+    /// correct for negative coordinates (−0.1 is in cell −1, not 0). `None`
+    /// for non-finite input, a cell size ≤ 0 or a position beyond
+    /// [`MAX_CELL_INDEX`] cells.
+    pub fn of(p: [f64; 3], cell_m: f64) -> Option<Self> {
+        if !(cell_m.is_finite() && cell_m > 0.0) {
+            return None;
+        }
+        let idx = |x: f64| -> Option<i64> {
+            let f = (x / cell_m).floor();
+            (f.is_finite() && f.abs() <= MAX_CELL_INDEX).then_some(f as i64)
+        };
+        Some(Self {
+            i: idx(p[0])?,
+            j: idx(p[1])?,
+            k: idx(p[2])?,
+        })
+    }
+
+    /// This cell and its neighbours (27 in 3-D, 9 in the layer), in a fixed order.
+    pub fn around(self, dims: CellDims) -> impl Iterator<Item = CellIndex> {
+        let dk: &'static [i64] = match dims {
+            CellDims::Spatial => &[-1, 0, 1],
+            CellDims::Planar => &[0],
+        };
+        (-1i64..=1).flat_map(move |di| {
+            (-1i64..=1).flat_map(move |dj| {
+                dk.iter().map(move |dk| CellIndex {
+                    i: self.i + di,
+                    j: self.j + dj,
+                    k: self.k + dk,
+                })
+            })
+        })
+    }
+}
+
 /// Key builder for one namespace.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Keys {
@@ -143,6 +201,24 @@ impl Keys {
         format!("swarm/{}/bench/pong", self.ns)
     }
 
+    /// `swarm/{ns}/cell/{i}/{j}/{k}/state` — the anonymous formation state
+    /// ([`crate::agent_to_agent::NeighbourState`]) of every robot inside
+    /// spatial cell `c`; cells are cubes of the sensing range.
+    pub fn cell_state(&self, c: CellIndex) -> String {
+        format!("swarm/{}/cell/{}/{}/{}/state", self.ns, c.i, c.j, c.k)
+    }
+
+    /// The keys of the cells around `p` (its own included) that a robot with
+    /// sensing range `cell_m` subscribes to: 27 in 3-D, the 9 of its layer
+    /// in [`CellDims::Planar`]. Every point within `cell_m` of `p` lies in
+    /// one of them. Empty for a non-finite position or cell size.
+    pub fn cell_state_around(&self, p: [f64; 3], cell_m: f64, dims: CellDims) -> Vec<String> {
+        let Some(c) = CellIndex::of(p, cell_m) else {
+            return Vec::new();
+        };
+        c.around(dims).map(|n| self.cell_state(n)).collect()
+    }
+
     /// Parse the agent id out of a concrete agent key
     /// (`swarm/{ns}/agent/{id}/...` or `swarm/{ns}/alive/agent/{id}`).
     pub fn agent_id_of(&self, key: &str) -> Option<AgentId> {
@@ -188,6 +264,7 @@ mod tests {
             ("health", k.coordinator_health()),
             ("ping", k.bench_ping()),
             ("pong", k.bench_pong()),
+            ("cell", k.cell_state(CellIndex { i: 3, j: -1, k: 0 })),
         ]
     }
 
@@ -224,6 +301,65 @@ mod tests {
             assert!(Keys::new(bad).is_err(), "{bad}");
         }
         assert!(Keys::new("lab-2_test").is_ok());
+    }
+
+    #[test]
+    fn cell_index_handles_negative_coordinates() {
+        let c = |x: f64, y: f64, z: f64| CellIndex::of([x, y, z], 2.0).unwrap();
+        assert_eq!(c(0.0, 1.99, 2.0), CellIndex { i: 0, j: 0, k: 1 });
+        assert_eq!(
+            c(-0.1, -2.0, -2.01),
+            CellIndex {
+                i: -1,
+                j: -1,
+                k: -2
+            }
+        );
+        assert!(CellIndex::of([f64::NAN, 0.0, 0.0], 2.0).is_none());
+        assert!(CellIndex::of([0.0; 3], 0.0).is_none());
+        assert!(CellIndex::of([1e300, 0.0, 0.0], 2.0).is_none());
+        let k = Keys::new("default").unwrap();
+        assert_eq!(
+            k.cell_state(c(-0.1, 3.0, 0.5)),
+            "swarm/default/cell/-1/1/0/state"
+        );
+    }
+
+    #[test]
+    fn cells_around_cover_the_sensing_ball() {
+        let k = Keys::new("default").unwrap();
+        let r = 2.5;
+        let p = [-0.3, 4.9, 1.2];
+        let keys = k.cell_state_around(p, r, CellDims::Spatial);
+        assert_eq!(keys.len(), 27);
+        let uniq: std::collections::BTreeSet<_> = keys.iter().collect();
+        assert_eq!(uniq.len(), 27);
+        assert_eq!(k.cell_state_around(p, r, CellDims::Planar).len(), 9);
+        assert!(k
+            .cell_state_around([f64::NAN; 3], r, CellDims::Spatial)
+            .is_empty());
+        // every point within range falls in one of the 27 cells
+        let mut seed = 12345u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for _ in 0..2000 {
+            let d = [rnd(), rnd(), rnd()];
+            let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt().max(1e-9);
+            let s = r * rnd().abs() / n;
+            let q = [p[0] + d[0] * s, p[1] + d[1] * s, p[2] + d[2] * s];
+            let key = k.cell_state(CellIndex::of(q, r).unwrap());
+            assert!(uniq.contains(&key), "{q:?} -> {key}");
+        }
+        // cell keys never intersect any other key of the runtime
+        for (name, other) in all(&k) {
+            if name != "cell" {
+                assert!(!keys.iter().any(|c| intersects(c, &other)), "{name}");
+            }
+        }
     }
 
     #[test]

@@ -8,6 +8,7 @@
 //! * [`plant_to_agent`] — sensor frames (the lockstep tick);
 //! * [`agent_to_plant`] — join handshake and actuator commands;
 //! * [`agent_state`] — the agent's public state (CONTRACT key);
+//! * [`agent_to_agent`] — the anonymous neighbour state of the formation behaviour;
 //! * [`operator`] — commands from the operator / launcher to agents;
 //! * [`plant`] — the plant's clock, report and control service;
 //! * [`coordinator`] — the coordinator's queries (CAPT, health);
@@ -17,6 +18,7 @@
 //! the single strict decoder. See `docs/KEYS.md` for the key table.
 
 pub mod agent_state;
+pub mod agent_to_agent;
 pub mod agent_to_plant;
 pub mod codec;
 pub mod coordinator;
