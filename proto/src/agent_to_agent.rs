@@ -49,6 +49,8 @@ pub struct NeighbourState {
     pub center_offset: [f64; 3],
     /// The publisher's estimate of the formation centre's velocity, m/s.
     pub center_velocity: [f64; 3],
+    /// The publisher's estimate of the formation centre's acceleration, m/s².
+    pub center_acceleration: [f64; 3],
     /// Slot index it claims in a layout of `layout_n` slots (`None` while it
     /// has none).
     pub slot: Option<u32>,
@@ -96,6 +98,9 @@ impl NeighbourState {
         if !fin(&self.center_velocity) {
             return Err(NeighbourError::NonFinite("center_velocity"));
         }
+        if !fin(&self.center_acceleration) {
+            return Err(NeighbourError::NonFinite("center_acceleration"));
+        }
         if !(self.slot_error_m.is_finite() && self.slot_error_m >= 0.0) {
             return Err(NeighbourError::NonFinite("slot_error_m"));
         }
@@ -135,6 +140,7 @@ mod tests {
             v: [0.1, 0.0, 0.0],
             center_offset: [-1.0, 2.0, 0.0],
             center_velocity: [0.0; 3],
+            center_acceleration: [0.0; 3],
             slot: Some(3),
             slot_error_m: 0.2,
             proposal: None,

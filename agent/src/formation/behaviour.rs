@@ -135,6 +135,7 @@ struct Nb {
     v: Vector3<f64>,
     center_now: Vector3<f64>,
     center_v: Vector3<f64>,
+    center_a: Vector3<f64>,
     age_s: f64,
     msg: NeighbourState,
 }
@@ -314,12 +315,14 @@ impl FormationBehaviour {
                 continue;
             }
             let cv = v3(m.center_velocity);
+            let ca = v3(m.center_acceleration);
             nbs.push(Nb {
                 p_pub,
                 p_now,
                 v,
-                center_now: p_pub + v3(m.center_offset) + cv * age,
-                center_v: cv,
+                center_now: p_pub + v3(m.center_offset) + cv * age + 0.5 * ca * age * age,
+                center_v: cv + ca * age,
+                center_a: ca,
                 age_s: age,
                 msg: m.clone(),
             });
@@ -339,7 +342,10 @@ impl FormationBehaviour {
                 self.center.set(c, v, a);
             }
             Role::Follower => {
-                let est: Vec<_> = nbs.iter().map(|n| (n.center_now, n.center_v)).collect();
+                let est: Vec<_> = nbs
+                    .iter()
+                    .map(|n| (n.center_now, n.center_v, n.center_a))
+                    .collect();
                 self.center
                     .follow(dt, cfg.k_center_per_s, cfg.k_center_vel_per_s, own.p, &est);
             }
@@ -467,6 +473,7 @@ impl FormationBehaviour {
             v: arr(own.v),
             center_offset: arr(c_hat - own.p),
             center_velocity: arr(c_vel),
+            center_acceleration: arr(a_ff),
             slot: self.slots.claim,
             slot_error_m,
             proposal: self.slots.proposal,

@@ -10,11 +10,15 @@
 //! * **Followers** run the second-order consensus with velocity feed-forward
 //!   (Ren & Beard, *Distributed Consensus in Multi-vehicle Cooperative
 //!   Control*, 2008, §4.2, the leader as a reference state):
-//!   `ĉ̇_i ← ĉ̇_i + dt · k_v (mean_j ĉ̇_j − ĉ̇_i)`,
-//!   `ĉ_i ← ĉ_i + dt · (ĉ̇_i + k_c (mean_j ĉ_j(t) − ĉ_i))`,
-//!   where `ĉ_j(t) = ĉ_j + ĉ̇_j (t − t_j)` extrapolates the neighbour's
-//!   estimate over its message age, so a formation cruising at constant
-//!   velocity has no consensus lag at all.
+//!   predict `ĉ_i += ĉ̇_i dt + ½ ĉ̈_i dt²`, `ĉ̇_i += ĉ̈_i dt`, then blend
+//!   `x_i ← x_i + (1 − e^{−k dt}) (mean_j x_j(t) − x_i)` for `x = ĉ, ĉ̇, ĉ̈`
+//!   (`k = k_c` for the position, `k_v` for the derivatives), where
+//!   `ĉ_j(t) = ĉ_j + ĉ̇_j τ_j + ½ ĉ̈_j τ_j²` (and likewise `ĉ̇_j(t)`)
+//!   extrapolates the neighbour's estimate over its message age `τ_j`. The
+//!   update is a convex combination of the own prediction and the
+//!   neighbours', so it is stable for any gain and delay; a formation moving
+//!   with constant acceleration is a fixed point (no consensus lag), only
+//!   jerk of the reference leaves a lag that shrinks with the gains.
 //!
 //! With a leader in every connected group the follower estimates converge to
 //! the leader's (the leader is the root of a spanning tree of the sensing
@@ -30,12 +34,9 @@ use nalgebra::Vector3;
 pub struct CenterEstimate {
     c: Option<Vector3<f64>>,
     v: Vector3<f64>,
-    /// Low-passed derivative of `v`, m/s² (acceleration feed-forward).
+    /// Centre acceleration, m/s² (feed-forward and extrapolation).
     a: Vector3<f64>,
 }
-
-/// Time constant of the centre-acceleration estimate, s.
-const ACC_FILTER_S: f64 = 0.1;
 
 impl CenterEstimate {
     /// `(ĉ, ĉ̇)`, or `None` before the first step.
@@ -43,8 +44,7 @@ impl CenterEstimate {
         self.c.map(|c| (c, self.v))
     }
 
-    /// The centre-acceleration estimate, m/s²: the reference's for a
-    /// leader, the low-passed derivative of `ĉ̇` for a follower.
+    /// The centre-acceleration estimate `ĉ̈`, m/s².
     pub fn acceleration(&self) -> Vector3<f64> {
         self.a
     }
@@ -62,15 +62,16 @@ impl CenterEstimate {
         }
     }
 
-    /// Follower step. `neighbours` are `(ĉ_j(t), ĉ̇_j)` already extrapolated
-    /// to now; `own_p` seeds the estimate of a robot that never heard anyone.
+    /// Follower step. `neighbours` are `(ĉ_j, ĉ̇_j, ĉ̈_j)` already
+    /// extrapolated to now; `own_p` seeds the estimate of a robot that never
+    /// heard anyone.
     pub fn follow(
         &mut self,
         dt: f64,
         k_c: f64,
         k_v: f64,
         own_p: Vector3<f64>,
-        neighbours: &[(Vector3<f64>, Vector3<f64>)],
+        neighbours: &[(Vector3<f64>, Vector3<f64>, Vector3<f64>)],
     ) {
         let m = neighbours.len();
         if m == 0 {
@@ -80,30 +81,28 @@ impl CenterEstimate {
             self.a = Vector3::zeros();
             return;
         }
-        let (sc, sv) = neighbours
-            .iter()
-            .fold((Vector3::zeros(), Vector3::zeros()), |(a, b), (c, v)| {
-                (a + c, b + v)
-            });
-        let (mc, mv) = (sc / m as f64, sv / m as f64);
+        let (sc, sv, sa) = neighbours.iter().fold(
+            (Vector3::zeros(), Vector3::zeros(), Vector3::zeros()),
+            |(x, y, z), (c, v, a)| (x + c, y + v, z + a),
+        );
+        let k = m as f64;
+        let (mc, mv, ma) = (sc / k, sv / k, sa / k);
         let Some(c) = self.c.as_mut() else {
             // first contact: adopt the neighbours' average outright
             self.c = Some(mc);
             self.v = mv;
+            self.a = ma;
             return;
         };
         // exact exponential of the linear consensus keeps large dt·k stable
         let fc = 1.0 - (-k_c * dt).exp();
         let fv = 1.0 - (-k_v * dt).exp();
         // predict to now, then blend with the neighbours (also at now)
-        *c += self.v * dt;
+        *c += self.v * dt + 0.5 * self.a * dt * dt;
+        self.v += self.a * dt;
         *c += fc * (mc - *c);
-        let v_old = self.v;
         self.v += fv * (mv - self.v);
-        if dt > 0.0 {
-            let fa = 1.0 - (-dt / ACC_FILTER_S).exp();
-            self.a += fa * ((self.v - v_old) / dt - self.a);
-        }
+        self.a += fv * (ma - self.a);
     }
 
     pub fn reset(&mut self) {
@@ -137,7 +136,7 @@ mod tests {
                 let nb: Vec<_> = [i - 1, i + 1]
                     .into_iter()
                     .filter(|&j| j < 4)
-                    .filter_map(|j| published[j].map(|(c, v)| (c + v * dt, v)))
+                    .filter_map(|j| published[j].map(|(c, v)| (c + v * dt, v, Vector3::zeros())))
                     .collect();
                 est[i].follow(dt, 20.0, 10.0, Vector3::zeros(), &nb);
             }
@@ -167,7 +166,10 @@ mod tests {
         for _ in 0..1000 {
             let p: Vec<_> = est.iter().map(|e| e.get().unwrap()).collect();
             for i in 0..3 {
-                let nb: Vec<_> = (0..3).filter(|&j| j != i).map(|j| p[j]).collect();
+                let nb: Vec<_> = (0..3)
+                    .filter(|&j| j != i)
+                    .map(|j| (p[j].0, p[j].1, Vector3::zeros()))
+                    .collect();
                 est[i].follow(dt, 4.0, 4.0, Vector3::zeros(), &nb);
             }
         }

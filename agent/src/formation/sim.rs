@@ -23,6 +23,8 @@ pub struct SimRobot {
     pub v: Vector3<f64>,
     pub a: Vector3<f64>,
     pub alive: bool,
+    /// What the behaviour reported in the last step.
+    pub status: Option<super::behaviour::FormationStatus>,
     outbox: Option<Vec<u8>>,
 }
 
@@ -72,6 +74,7 @@ impl SwarmSim {
             v: Vector3::zeros(),
             a: Vector3::zeros(),
             alive: true,
+            status: None,
             outbox: None,
         });
         self.robots.len() - 1
@@ -173,6 +176,7 @@ impl SwarmSim {
             r.a += alpha * (a_cmd - r.a);
             r.p += r.v * self.dt + 0.5 * r.a * self.dt * self.dt;
             r.v += r.a * self.dt;
+            r.status = Some(out.status);
             r.outbox = Some(swarm_proto::encode(&out.publish).expect("encodable"));
         }
         self.filter_active += active;

@@ -193,6 +193,7 @@ fn moving_leader_10_m_at_1_mps_shape_error_rms_below_10_cm() {
         let mut moved = f;
         moved.center_m = path.eval(sim.t).p;
         let slots = moved.slots(12);
+        let mut step_max: f64 = 0.0;
         for p in sim.positions() {
             let e = slots
                 .iter()
@@ -201,6 +202,24 @@ fn moving_leader_10_m_at_1_mps_shape_error_rms_below_10_cm() {
             sum2 += e * e;
             count += 1;
             worst = worst.max(e);
+            step_max = step_max.max(e);
+        }
+        if count % (12 * 25) == 0 {
+            let c_err = sim
+                .robots
+                .iter()
+                .filter_map(|r| r.status.map(|s| (s.center - moved.center_m).norm()))
+                .fold(0.0f64, f64::max);
+            let holding = sim
+                .robots
+                .iter()
+                .filter(|r| r.status.is_some_and(|s| s.target.is_none()))
+                .count();
+            eprintln!(
+                "  t={:.2} v={:.2} max error {step_max:.3} m, worst centre estimate error {c_err:.3} m, {holding} holding",
+                sim.t,
+                path.eval(sim.t).v.x
+            );
         }
     }
     let rms = (sum2 / count as f64).sqrt();
@@ -343,6 +362,7 @@ fn sample_neighbour(p: [f64; 3], v: [f64; 3], slot: Option<u32>, t: f64) -> Neig
         v,
         center_offset: [-p[0], -p[1], 1.0 - p[2]],
         center_velocity: [0.0; 3],
+        center_acceleration: [0.0; 3],
         slot,
         slot_error_m: 0.3,
         proposal: None,
