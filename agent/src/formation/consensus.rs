@@ -119,6 +119,7 @@ mod tests {
     /// velocity: after the transient every follower's estimate equals the
     /// leader's centre (the extrapolation removes the message-delay lag).
     #[test]
+    #[allow(clippy::needless_range_loop)]
     fn chain_of_followers_locks_onto_a_moving_leader() {
         let dt = 0.02;
         let vel = Vector3::new(1.0, 0.0, 0.0);
@@ -150,6 +151,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::needless_range_loop)]
     fn leaderless_followers_agree_on_the_average() {
         let dt = 0.02;
         let mut est: Vec<CenterEstimate> = (0..3)

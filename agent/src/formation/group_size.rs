@@ -95,7 +95,7 @@ impl Occupancy {
         }
         self.entries.retain(|_, e| e.age_s <= expiry_s);
         let mut merge = |k: u32, fresh: f64, cand: Best| {
-            if !(fresh <= expiry_s) {
+            if fresh.is_nan() || fresh > expiry_s {
                 return;
             }
             match self.entries.get_mut(&k) {

@@ -16,6 +16,7 @@ use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use swarm_proto::agent_to_agent::NeighbourState;
+use swarm_proto::keys::{CellDims, CellIndex};
 
 pub struct SimRobot {
     pub behaviour: FormationBehaviour,
@@ -41,6 +42,9 @@ pub struct SwarmSim {
     pub robot_steps: u64,
     /// Steps in which the safety filter changed the command.
     pub filter_active: u64,
+    /// Messages a robot would receive through its 9 planar cell
+    /// subscriptions (`Keys::cell_state_around`), before the range filter.
+    pub cell_received: u64,
     rng: ChaCha8Rng,
 }
 
@@ -60,6 +64,7 @@ impl SwarmSim {
             delivered: 0,
             robot_steps: 0,
             filter_active: 0,
+            cell_received: 0,
             rng: ChaCha8Rng::seed_from_u64(seed),
         }
     }
@@ -161,6 +166,14 @@ impl SwarmSim {
                 .filter(|(j, pj, _)| *j != i && (pj - me).norm() <= range)
                 .map(|(_, _, bytes)| swarm_proto::decode(bytes).expect("own codec"))
                 .collect();
+            let cell = |p: &Vector3<f64>| CellIndex::of([p.x, p.y, p.z], range);
+            if let Some(mine) = cell(&me) {
+                let around: Vec<CellIndex> = mine.around(CellDims::Planar).collect();
+                self.cell_received += inbox
+                    .iter()
+                    .filter(|(j, pj, _)| *j != i && cell(pj).is_some_and(|c| around.contains(&c)))
+                    .count() as u64;
+            }
             msgs.shuffle(&mut self.rng);
             self.delivered += msgs.len() as u64;
             self.robot_steps += 1;

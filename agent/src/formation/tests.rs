@@ -451,6 +451,44 @@ proptest! {
     }
 }
 
+/// Traffic at constant density: rings of 16, 32 and 64 robots with the same
+/// 1 m spacing. The messages a robot receives per second (within range, and
+/// through its 9 cell subscriptions) stay flat, while all-to-all would grow
+/// with the swarm, `(n − 1) / dt`.
+#[test]
+fn traffic_per_robot_is_flat_at_constant_density() {
+    let mut rates = Vec::new();
+    for n in [16usize, 32, 64] {
+        let r = n as f64 * 1.0 / std::f64::consts::TAU;
+        let f = circle(r);
+        let mut sim = SwarmSim::new(FormationConfig::default(), 3);
+        for (i, p) in f.slots(n).into_iter().enumerate() {
+            let role = if i == 0 {
+                Role::Leader { path: None }
+            } else {
+                Role::Follower
+            };
+            sim.add(p, f, role);
+        }
+        let wall = std::time::Instant::now();
+        sim.run_for(4.0);
+        let cpu_us = wall.elapsed().as_secs_f64() * 1e6 / sim.robot_steps as f64;
+        let per_s = |m: u64| m as f64 / sim.robot_steps as f64 / sim.dt;
+        let (local, cells, all) = (
+            per_s(sim.delivered),
+            per_s(sim.cell_received),
+            (n - 1) as f64 / sim.dt,
+        );
+        eprintln!(
+            "n={n}: received {local:.0}/s within range, {cells:.0}/s via cells, all-to-all {all:.0}/s; {cpu_us:.1} µs per robot-step (test build)"
+        );
+        rates.push((local, cells, all));
+    }
+    assert!(rates[2].0 <= 1.2 * rates[0].0, "{rates:?}");
+    assert!(rates[2].1 <= 1.3 * rates[0].1, "{rates:?}");
+    assert!(rates[2].2 >= 4.0 * rates[0].2);
+}
+
 #[test]
 #[ignore = "diagnostic trace"]
 fn trace_random_circle() {
