@@ -10,7 +10,8 @@
 //!    followers run consensus on the neighbours' estimates;
 //! 3. group size and layout ([`super::group_size`]);
 //! 4. slot claim ([`super::assignment`]);
-//! 5. formation law ([`FormationController`]);
+//! 5. formation law ([`FormationController`]); a follower hearing nobody, and
+//!    every robot while its layout disagrees with its group count, holds;
 //! 6. safety filter ([`super::safety`]) on the relative states;
 //! 7. the reference for the SE(3) controller and the message to publish.
 //!
