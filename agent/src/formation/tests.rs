@@ -520,3 +520,85 @@ fn trace_random_circle() {
         }
     }
 }
+
+/// Robustness over 30 more random starts: all converge within 15 s, none
+/// closer than 2R.
+#[test]
+fn thirty_random_starts_all_converge_without_collision() {
+    let f = circle(2.0);
+    let mut worst: f64 = 0.0;
+    let mut failed = Vec::new();
+    for seed in 100..130u64 {
+        let mut sim = random_swarm(seed, f);
+        match converge(&mut sim, f, 15.0) {
+            Some(t) => worst = worst.max(t),
+            None => failed.push(seed),
+        }
+        assert!(
+            sim.min_distance >= two_r(&sim.config),
+            "seed {seed}: {}",
+            sim.min_distance
+        );
+    }
+    eprintln!("30 seeds: worst convergence {worst:.2} s, not converged: {failed:?}");
+    assert!(failed.is_empty());
+}
+
+/// Sweep of the shape sequence and churn over more seeds (run with `--ignored`).
+#[test]
+#[ignore = "sweep; slow"]
+fn sweep_sequence_and_churn_seeds() {
+    let center = Vector3::new(0.0, 0.0, Z);
+    let shapes = [
+        Formation::new(Shape::Hexagon, center, 2.0, 0.0),
+        Formation::new(Shape::Ellipse { aspect: 0.6 }, center, 2.5, 0.0),
+        Formation::new(Shape::Line, center, 3.0, 0.0),
+        Formation::new(Shape::Square, center, 1.8, 0.0),
+    ];
+    let (mut worst_seq, mut worst_rm, mut worst_add, mut dmin) =
+        (0.0f64, 0.0f64, 0.0f64, f64::INFINITY);
+    let mut failed = Vec::new();
+    for seed in 200..215u64 {
+        let mut sim = random_swarm(seed, shapes[0]);
+        if converge(&mut sim, shapes[0], 15.0).is_none() {
+            failed.push((seed, "hexagon"));
+            continue;
+        }
+        for f in &shapes[1..] {
+            sim.set_formation(*f);
+            match converge(&mut sim, *f, 10.0) {
+                Some(t) => worst_seq = worst_seq.max(t),
+                None => failed.push((seed, "sequence")),
+            }
+        }
+        dmin = dmin.min(sim.min_distance);
+        let f = circle(2.0);
+        let mut sim = random_swarm(seed, f);
+        if converge(&mut sim, f, 15.0).is_none() {
+            failed.push((seed, "circle"));
+            continue;
+        }
+        sim.run_for(1.0);
+        for i in [3, 7, 10] {
+            sim.kill(i);
+        }
+        match converge(&mut sim, f, 8.0) {
+            Some(t) => worst_rm = worst_rm.max(t),
+            None => failed.push((seed, "remove")),
+        }
+        sim.run_for(1.0);
+        for p in [Vector3::new(3.3, 0.4, Z), Vector3::new(-0.3, -3.3, Z)] {
+            sim.add(p, f, Role::Follower);
+        }
+        match converge(&mut sim, f, 8.0) {
+            Some(t) => worst_add = worst_add.max(t),
+            None => failed.push((seed, "add")),
+        }
+        dmin = dmin.min(sim.min_distance);
+    }
+    eprintln!(
+        "15 seeds: worst transition {worst_seq:.2} s, remove {worst_rm:.2} s, add {worst_add:.2} s, min distance {dmin:.3} m, failed {failed:?}"
+    );
+    assert!(failed.is_empty());
+    assert!(dmin >= 0.3);
+}
