@@ -42,6 +42,8 @@ pub struct SwarmSim {
     pub robot_steps: u64,
     /// Steps in which the safety filter changed the command.
     pub filter_active: u64,
+    /// Probability that a message is lost on its way to one receiver.
+    pub loss: f64,
     /// Messages a robot would receive through its 9 planar cell
     /// subscriptions (`Keys::cell_state_around`), before the range filter.
     pub cell_received: u64,
@@ -65,6 +67,7 @@ impl SwarmSim {
             robot_steps: 0,
             filter_active: 0,
             cell_received: 0,
+            loss: 0.0,
             rng: ChaCha8Rng::seed_from_u64(seed),
         }
     }
@@ -161,11 +164,16 @@ impl SwarmSim {
                 continue;
             }
             let me = self.robots[i].p;
-            let mut msgs: Vec<NeighbourState> = inbox
-                .iter()
-                .filter(|(j, pj, _)| *j != i && (pj - me).norm() <= range)
-                .map(|(_, _, bytes)| swarm_proto::decode(bytes).expect("own codec"))
-                .collect();
+            let mut msgs: Vec<NeighbourState> = Vec::new();
+            for (j, pj, bytes) in &inbox {
+                if *j == i || (pj - me).norm() > range {
+                    continue;
+                }
+                if self.loss > 0.0 && self.rng.gen_bool(self.loss.min(1.0)) {
+                    continue;
+                }
+                msgs.push(swarm_proto::decode(bytes).expect("own codec"));
+            }
             let cell = |p: &Vector3<f64>| CellIndex::of([p.x, p.y, p.z], range);
             if let Some(mine) = cell(&me) {
                 let around: Vec<CellIndex> = mine.around(CellDims::Planar).collect();

@@ -602,3 +602,27 @@ fn sweep_sequence_and_churn_seeds() {
     assert!(failed.is_empty());
     assert!(dmin >= 0.3);
 }
+
+/// With 10 % of the messages lost (per receiver), one-sided swaps and missed
+/// announcements happen; the conflict rules repair them and the circle and
+/// the churn still converge within the times, without collision.
+#[test]
+fn ten_percent_message_loss_still_converges() {
+    let f = circle(2.0);
+    for seed in [31u64, 32, 33] {
+        let mut sim = random_swarm(seed, f);
+        sim.loss = 0.1;
+        let t = converge(&mut sim, f, 15.0);
+        sim.run_for(1.0);
+        for i in [3, 7, 10] {
+            sim.kill(i);
+        }
+        let t_rm = converge(&mut sim, f, 8.0);
+        eprintln!(
+            "10 % loss, seed {seed}: circle {t:?} s, 9 re-spaced {t_rm:?} s, min distance {:.3} m",
+            sim.min_distance
+        );
+        assert!(t.is_some() && t_rm.is_some());
+        assert!(sim.min_distance >= two_r(&sim.config));
+    }
+}
