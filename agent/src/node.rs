@@ -253,6 +253,18 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         if g.stats.total() > 0 {
             tracing::warn!(dropped = g.stats.total(), "malformed messages dropped");
         }
+        if let Some(f) = g.onboard.filter_stats() {
+            tracing::info!(
+                mocap_fused = f.mocap.fused,
+                mocap_rejected_gate = f.mocap.rejected_gate,
+                gps_fused = f.gps.fused,
+                gps_rejected_gate = f.gps.rejected_gate,
+                baro_fused = f.baro.fused,
+                baro_rejected_gate = f.baro.rejected_gate,
+                replays = f.replays,
+                "estimator stats"
+            );
+        }
     }
     drop(_token);
     session

@@ -8,6 +8,8 @@
 
 use crate::control::{ControlError, Se3Controller, Se3Gains, VehicleState};
 use crate::estimation::mocap::MocapEstimator;
+use crate::estimation::onboard_ukf::UkfEstimator;
+use crate::estimation::{FilterStats, Health};
 use crate::reference::{Periodic, Reference};
 use nalgebra::Vector3;
 use swarm_core::scenario::{EstimatorKind, MissionAction, Scenario, VehicleEntry};
@@ -25,6 +27,13 @@ use swarm_proto::SCHEMA_VERSION;
 const LAND_TARGET_BELOW_GROUND_M: f64 = 0.05;
 /// Below this estimated height after a landing the rotors are stopped, m.
 const LANDED_HEIGHT_M: f64 = 0.03;
+/// After the landing trajectory has ended, a vehicle whose estimated
+/// vertical speed stays under `LANDED_SPEED_M_S` for `LANDED_SETTLE_S` is on
+/// the ground even if the estimated height is not under `LANDED_HEIGHT_M`.
+const LANDED_SETTLE_S: f64 = 1.0;
+const LANDED_SPEED_M_S: f64 = 0.05;
+/// Descent speed of a landing the estimator's health forces, m/s.
+const HEALTH_LAND_SPEED_M_S: f64 = 0.4;
 
 /// The agent's flight mode (published as the lowercase `mode` string).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -34,6 +43,9 @@ pub enum Mode {
     Hover,
     Track,
     Land,
+    /// The estimate became too uncertain for the mission: holding position
+    /// on the best estimate (estimator health, [`Health::HoldPosition`]).
+    Hold,
 }
 
 impl Mode {
@@ -44,6 +56,7 @@ impl Mode {
             Mode::Hover => "hover",
             Mode::Track => "track",
             Mode::Land => "land",
+            Mode::Hold => "hold",
         }
     }
 }
@@ -51,12 +64,15 @@ impl Mode {
 enum Estimator {
     Truth(Option<VehicleState>),
     Mocap(Box<MocapEstimator>),
+    Ukf(Box<UkfEstimator>),
 }
 
 #[derive(Debug, thiserror::Error)]
 pub enum OnboardError {
     #[error("controller: {0}")]
     Control(#[from] ControlError),
+    #[error("estimator: {0}")]
+    Estimation(#[from] crate::estimation::EstimationError),
 }
 
 /// What one tick produced.
@@ -238,6 +254,10 @@ impl Onboard {
             EstimatorKind::Mocap => {
                 Estimator::Mocap(Box::new(MocapEstimator::new(&scenario.sensors)))
             }
+            EstimatorKind::Ukf => Estimator::Ukf(Box::new(UkfEstimator::new(
+                &scenario.sensors,
+                &scenario.estimation,
+            )?)),
         };
         Ok(Self {
             id: entry.id,
@@ -317,6 +337,78 @@ impl Onboard {
                     self.p_var = e.p_var;
                 }
             }
+            Estimator::Ukf(ukf) => {
+                ukf.feed(frame);
+                if let Some(e) = ukf.estimate() {
+                    self.last_estimate = Some(VehicleState {
+                        p: e.p,
+                        v: e.v,
+                        q: e.q,
+                        w: e.omega_body_rad_s,
+                    });
+                    self.p_var = e.pos_sigma_m.component_mul(&e.pos_sigma_m);
+                }
+            }
+        }
+    }
+
+    /// The UKF's counters (accepted, gated, late) when it is the estimator.
+    pub fn filter_stats(&self) -> Option<FilterStats> {
+        match &self.estimator {
+            Estimator::Ukf(u) => Some(*u.stats()),
+            _ => None,
+        }
+    }
+
+    /// React to the estimator's health (issue: onboard estimation): hold
+    /// position on the best estimate when the position uncertainty passes
+    /// the hold bound, land when it passes the land bound, resume hovering
+    /// when it is back under the hold bound. Queued mission steps are
+    /// dropped on entering `hold`: their times have no meaning any more.
+    fn supervise_health(&mut self, t: f64) {
+        let Estimator::Ukf(ukf) = &self.estimator else {
+            return;
+        };
+        if !ukf.estimate().is_some() || matches!(self.mode, Mode::Landed) {
+            return;
+        }
+        let health = ukf.health();
+        match (health, self.mode) {
+            (Health::Land, Mode::Land) => {}
+            (Health::Land, _) => {
+                let (p, yaw) = self.here();
+                let target = Vector3::new(p.x, p.y, -LAND_TARGET_BELOW_GROUND_M);
+                let duration =
+                    ((p.z + LAND_TARGET_BELOW_GROUND_M) / HEALTH_LAND_SPEED_M_S).max(1.0);
+                tracing::warn!(
+                    id = self.id,
+                    t,
+                    sigma_m = self.p_var.max().sqrt(),
+                    "position too uncertain: landing"
+                );
+                self.reference =
+                    Reference::Trajectory(Trajectory::line(t, p, target, yaw, duration));
+                self.mode = Mode::Land;
+                self.queue.clear();
+            }
+            (Health::HoldPosition, Mode::Takeoff | Mode::Hover | Mode::Track) => {
+                let (p, yaw) = self.here();
+                tracing::warn!(
+                    id = self.id,
+                    t,
+                    dropped = self.queue.len(),
+                    sigma_m = self.p_var.max().sqrt(),
+                    "position uncertain: holding"
+                );
+                self.reference = Reference::Hold(FlatOutputs::hold(p, yaw));
+                self.mode = Mode::Hold;
+                self.queue.clear();
+            }
+            (Health::Nominal, Mode::Hold) => {
+                tracing::info!(id = self.id, t, "estimate healthy again: hovering");
+                self.mode = Mode::Hover;
+            }
+            _ => {}
         }
     }
 
@@ -442,9 +534,16 @@ impl Onboard {
                         self.mode = Mode::Hover;
                     }
                     Mode::Land => {
+                        // on the ground: low, or (with a coarse estimate such
+                        // as GPS) the descent toward the target below the
+                        // ground has stopped for a while
                         let low = self
                             .last_estimate
-                            .map(|e| e.p.z < LANDED_HEIGHT_M)
+                            .map(|e| {
+                                e.p.z < LANDED_HEIGHT_M
+                                    || (t > t_end + LANDED_SETTLE_S
+                                        && e.v.z.abs() < LANDED_SPEED_M_S)
+                            })
                             .unwrap_or(true);
                         if low {
                             self.reference = Reference::Idle;
@@ -461,6 +560,7 @@ impl Onboard {
     pub fn step(&mut self, frame: &SensorFrame) -> TickOutput {
         let t = frame.t;
         self.update_estimate(frame);
+        self.supervise_health(t);
         self.run_queue(t);
         self.advance_mode(t);
         let reference = self.reference.eval(t);

@@ -9,6 +9,7 @@
 //! file the caller names.
 
 pub mod diff_drive;
+pub mod faults;
 pub mod scenario;
 pub mod so3;
 pub mod vehicle;

@@ -202,9 +202,37 @@ pub struct WorldConfig {
 pub enum EstimatorKind {
     /// Ground truth from the plant (controller tests only).
     Truth,
-    /// Motion-capture pose with IMU-driven velocity filter.
-    #[default]
+    /// Motion-capture position with an IMU-driven linear velocity filter and
+    /// gyro-integrated attitude (the backbone's simple estimator).
     Mocap,
+    /// The multi-sensor Unscented Kalman Filter (IMU propagation; motion
+    /// capture, GPS and barometer updates as the scenario enables them).
+    #[default]
+    Ukf,
+}
+
+/// The onboard estimator's supervisor bounds and gate (`[estimation]`).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct EstimationConfig {
+    /// Above this 1-σ position uncertainty (major axis), m, the agent stops
+    /// its mission and holds position on its best estimate (mode `hold`).
+    pub hold_pos_sigma_m: f64,
+    /// Above this 1-σ position uncertainty, m, the agent lands.
+    pub land_pos_sigma_m: f64,
+    /// χ² gate probability: a measurement whose Mahalanobis distance
+    /// squared exceeds the quantile at this probability is rejected.
+    pub gate_probability: f64,
+}
+
+impl Default for EstimationConfig {
+    fn default() -> Self {
+        Self {
+            hold_pos_sigma_m: 0.25,
+            land_pos_sigma_m: 1.0,
+            gate_probability: 0.9999,
+        }
+    }
 }
 
 /// One vehicle of the scenario.
@@ -356,6 +384,11 @@ pub struct Scenario {
     pub sim: SimConfig,
     #[serde(default)]
     pub sensors: SensorsConfig,
+    /// Sensor faults the plant injects.
+    #[serde(default)]
+    pub faults: crate::faults::FaultsConfig,
+    #[serde(default)]
+    pub estimation: EstimationConfig,
     #[serde(default)]
     pub world: WorldConfig,
     #[serde(default)]
@@ -454,6 +487,16 @@ impl Scenario {
                     "sensors.{name}.rate_hz must be in (0, physics_hz], got {rate}"
                 ));
             }
+        }
+        if let Err(e) = self.faults.validate() {
+            return bad(e.to_string());
+        }
+        let est = &self.estimation;
+        if !(est.hold_pos_sigma_m > 0.0 && est.land_pos_sigma_m >= est.hold_pos_sigma_m) {
+            return bad("estimation: need 0 < hold_pos_sigma_m <= land_pos_sigma_m".into());
+        }
+        if !(est.gate_probability > 0.5 && est.gate_probability < 1.0) {
+            return bad("estimation.gate_probability must be in (0.5, 1)".into());
         }
         let mut ids: Vec<u32> = self.vehicles.iter().map(|v| v.id).collect();
         ids.sort_unstable();

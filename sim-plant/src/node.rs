@@ -11,7 +11,7 @@
 use crate::lockstep::Barrier;
 use crate::multirotor::MultirotorState;
 use crate::scoring::Scorer;
-use crate::sensors::{FaultsConfig, SensorSuite};
+use crate::sensors::SensorSuite;
 use crate::world::{Event as WorldEvent, World};
 use anyhow::{anyhow, bail, Context, Result};
 use nalgebra::Vector3;
@@ -111,7 +111,7 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
     let dt_ctrl = dt_phys * steps_per_tick as f64;
     let vdir = args.vehicles.clone().unwrap_or_else(default_vehicle_dir);
     let mut world = World::from_config(&sim, &scenario.world);
-    let faults = FaultsConfig::default();
+    let faults = scenario.faults.clone();
     let mut vehicles: BTreeMap<u32, Vehicle> = BTreeMap::new();
     for entry in &scenario.vehicles {
         let params = match VehicleSpec::resolve(&entry.vehicle, &vdir)? {
@@ -150,7 +150,7 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
             let mut w = std::io::BufWriter::new(f);
             writeln!(
                 w,
-                "t,id,mode,x,y,z,ex,ey,ez,rx,ry,rz,vx,vy,vz,roll,pitch,yaw"
+                "t,id,mode,x,y,z,ex,ey,ez,rx,ry,rz,vx,vy,vz,roll,pitch,yaw,sx,sy,sz"
             )?;
             Some(w)
         }
@@ -464,13 +464,17 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
                     let opt = |v: Option<Vector3<f64>>, k: usize| {
                         v.map(|v| format!("{:.6}", v[k])).unwrap_or_default()
                     };
+                    // reported 1-σ of the estimate, m
+                    let sig =
+                        ans.map(|a| Vector3::from(a.telemetry.p_var).map(|v| v.max(0.0).sqrt()));
                     writeln!(
                         w,
-                        "{:.4},{id},{mode},{:.6},{:.6},{:.6},{},{},{},{},{},{},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5}",
+                        "{:.4},{id},{mode},{:.6},{:.6},{:.6},{},{},{},{},{},{},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{},{},{}",
                         t, state.p.x, state.p.y, state.p.z,
                         opt(est, 0), opt(est, 1), opt(est, 2),
                         opt(rf, 0), opt(rf, 1), opt(rf, 2),
-                        state.v.x, state.v.y, state.v.z, roll, pitch, yaw
+                        state.v.x, state.v.y, state.v.z, roll, pitch, yaw,
+                        opt(sig, 0), opt(sig, 1), opt(sig, 2)
                     )?;
                 }
             }

@@ -32,26 +32,10 @@
 //! sample whether or not a fault drops it, so faults do not shift the
 //! streams either.
 //!
-//! # Faults ([`FaultsConfig`], to be a `[faults]` table of the scenario)
-//! ```toml
-//! [[faults.dropouts]]      # no samples of `sensor` for t in [start_s, end_s)
-//! sensor = "mocap"         # imu | mocap | gps | baro
-//! start_s = 3.0
-//! end_s = 4.5
-//! ids = [0, 2]             # vehicles (empty or absent: every vehicle)
-//! [[faults.gps_outliers]]  # GPS position jumps by offset_m at at_s
-//! at_s = 5.0
-//! offset_m = [4.0, -3.0, 0.0]
-//! duration_s = 0.0         # 0: only the first fix at or after at_s
-//! [[faults.gyro_bias]]     # constant gyro offset from start_s (to end_s)
-//! start_s = 2.0
-//! offset_rad_s = [0.05, 0.0, 0.0]
-//! [[faults.noise]]         # white-noise σ times factor in [start_s, end_s)
-//! sensor = "imu"
-//! start_s = 1.0
-//! end_s = 2.0
-//! factor = 5.0
-//! ```
+//! # Faults
+//! The scenario's `[faults]` table ([`swarm_core::faults::FaultsConfig`]):
+//! dropouts, GPS outliers (once or repeating), gyro bias and extra noise,
+//! applied here to the samples of the vehicles they name.
 
 use crate::multirotor::{MultirotorState, GRAVITY};
 use crate::world::Body;
@@ -59,7 +43,6 @@ use nalgebra::Vector3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
-use serde::{Deserialize, Serialize};
 use swarm_core::scenario::SensorsConfig;
 use swarm_core::so3;
 use swarm_proto::plant_to_agent::{
@@ -85,22 +68,8 @@ pub enum SensorError {
         name: &'static str,
         value: f64,
     },
-    #[error("faults.{list}[{index}]: {message}")]
-    BadFault {
-        list: &'static str,
-        index: usize,
-        message: String,
-    },
-}
-
-/// Which sensor (also the RNG stream tag).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum SensorKind {
-    Imu = 1,
-    Mocap = 2,
-    Gps = 3,
-    Baro = 4,
+    #[error(transparent)]
+    BadFault(#[from] swarm_core::faults::FaultError),
 }
 
 /// The random stream of one sensor of one vehicle (see the module doc).
@@ -111,178 +80,9 @@ pub fn sensor_rng(sim_seed: u64, vehicle_id: u32, kind: SensorKind) -> ChaCha8Rn
 }
 
 // ---------------------------------------------------------------- faults
-
-fn infinity() -> f64 {
-    f64::INFINITY
-}
-
-/// No samples of `sensor` for `t ∈ [start_s, end_s)`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct DropoutFault {
-    /// Vehicles affected; empty = all.
-    #[serde(default)]
-    pub ids: Vec<u32>,
-    pub sensor: SensorKind,
-    pub start_s: f64,
-    pub end_s: f64,
-}
-
-/// GPS position outlier: `offset_m` added to the fix(es) at `at_s`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct GpsOutlierFault {
-    #[serde(default)]
-    pub ids: Vec<u32>,
-    pub at_s: f64,
-    /// World-frame jump, m.
-    pub offset_m: [f64; 3],
-    /// 0: only the first fix at or after `at_s`; otherwise every fix in
-    /// `[at_s, at_s + duration_s]`, s.
-    #[serde(default)]
-    pub duration_s: f64,
-}
-
-/// Constant gyro offset for `t ∈ [start_s, end_s)` (on top of the modelled bias).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct GyroBiasFault {
-    #[serde(default)]
-    pub ids: Vec<u32>,
-    pub start_s: f64,
-    #[serde(default = "infinity")]
-    pub end_s: f64,
-    /// Body-frame offset, rad/s.
-    pub offset_rad_s: [f64; 3],
-}
-
-/// White-noise σ of `sensor` multiplied by `factor` for `t ∈ [start_s, end_s)`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct NoiseFault {
-    #[serde(default)]
-    pub ids: Vec<u32>,
-    pub sensor: SensorKind,
-    pub start_s: f64,
-    #[serde(default = "infinity")]
-    pub end_s: f64,
-    /// Dimensionless multiplier (≥ 0).
-    pub factor: f64,
-}
-
-/// Sensor faults of a run (pure: applied by the sensor models).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
-#[serde(deny_unknown_fields, default)]
-pub struct FaultsConfig {
-    pub dropouts: Vec<DropoutFault>,
-    pub gps_outliers: Vec<GpsOutlierFault>,
-    pub gyro_bias: Vec<GyroBiasFault>,
-    pub noise: Vec<NoiseFault>,
-}
-
-fn applies(ids: &[u32], id: u32) -> bool {
-    ids.is_empty() || ids.contains(&id)
-}
-
-fn in_window(t: f64, start: f64, end: f64) -> bool {
-    t >= start && t < end
-}
-
-impl FaultsConfig {
-    /// Check times and values (finite, `start_s ≤ end_s`, factor ≥ 0).
-    pub fn validate(&self) -> Result<(), SensorError> {
-        let bad = |list: &'static str, index: usize, message: &str| {
-            Err(SensorError::BadFault {
-                list,
-                index,
-                message: message.to_string(),
-            })
-        };
-        let window_ok = |s: f64, e: f64| s.is_finite() && !e.is_nan() && s <= e;
-        for (i, d) in self.dropouts.iter().enumerate() {
-            if !window_ok(d.start_s, d.end_s) {
-                return bad("dropouts", i, "need finite start_s <= end_s");
-            }
-        }
-        for (i, o) in self.gps_outliers.iter().enumerate() {
-            if !(o.at_s.is_finite() && o.duration_s.is_finite() && o.duration_s >= 0.0) {
-                return bad("gps_outliers", i, "need finite at_s and duration_s >= 0");
-            }
-            if o.offset_m.iter().any(|x| !x.is_finite()) {
-                return bad("gps_outliers", i, "offset_m must be finite");
-            }
-        }
-        for (i, g) in self.gyro_bias.iter().enumerate() {
-            if !window_ok(g.start_s, g.end_s) {
-                return bad("gyro_bias", i, "need finite start_s <= end_s");
-            }
-            if g.offset_rad_s.iter().any(|x| !x.is_finite()) {
-                return bad("gyro_bias", i, "offset_rad_s must be finite");
-            }
-        }
-        for (i, n) in self.noise.iter().enumerate() {
-            if !window_ok(n.start_s, n.end_s) {
-                return bad("noise", i, "need finite start_s <= end_s");
-            }
-            if !(n.factor.is_finite() && n.factor >= 0.0) {
-                return bad("noise", i, "factor must be finite and >= 0");
-            }
-        }
-        Ok(())
-    }
-
-    /// The faults that apply to vehicle `id`.
-    pub fn for_vehicle(&self, id: u32) -> FaultsConfig {
-        FaultsConfig {
-            dropouts: self
-                .dropouts
-                .iter()
-                .filter(|f| applies(&f.ids, id))
-                .cloned()
-                .collect(),
-            gps_outliers: self
-                .gps_outliers
-                .iter()
-                .filter(|f| applies(&f.ids, id))
-                .cloned()
-                .collect(),
-            gyro_bias: self
-                .gyro_bias
-                .iter()
-                .filter(|f| applies(&f.ids, id))
-                .cloned()
-                .collect(),
-            noise: self
-                .noise
-                .iter()
-                .filter(|f| applies(&f.ids, id))
-                .cloned()
-                .collect(),
-        }
-    }
-
-    fn dropped(&self, kind: SensorKind, t: f64) -> bool {
-        self.dropouts
-            .iter()
-            .any(|d| d.sensor == kind && in_window(t, d.start_s, d.end_s))
-    }
-
-    fn noise_factor(&self, kind: SensorKind, t: f64) -> f64 {
-        self.noise
-            .iter()
-            .filter(|n| n.sensor == kind && in_window(t, n.start_s, n.end_s))
-            .map(|n| n.factor)
-            .product()
-    }
-
-    fn gyro_offset(&self, t: f64) -> Vector3<f64> {
-        self.gyro_bias
-            .iter()
-            .filter(|g| in_window(t, g.start_s, g.end_s))
-            .map(|g| Vector3::from(g.offset_rad_s))
-            .sum()
-    }
-}
+pub use swarm_core::faults::{
+    DropoutFault, FaultsConfig, GpsOutlierFault, GyroBiasFault, NoiseFault, SensorKind,
+};
 
 // ---------------------------------------------------------------- schedule
 
@@ -376,6 +176,10 @@ pub struct Imu {
     pub accel_bias: Vector3<f64>,
     /// Current gyro bias, rad/s.
     pub gyro_bias: Vector3<f64>,
+    /// Sum of the body-frame specific force over the physics steps since
+    /// the last sample, m/s², and their count.
+    sf_sum: Vector3<f64>,
+    sf_steps: u32,
 }
 
 /// Motion capture.
@@ -395,7 +199,7 @@ pub struct Gps {
     pos_sigma: f64,
     vel_sigma: f64,
     /// Outliers not yet applied (single-fix outliers are consumed).
-    outlier_done: Vec<bool>,
+    outlier_next: Vec<f64>,
 }
 
 /// Barometric altitude.
@@ -458,6 +262,8 @@ impl SensorSuite {
             gyro_bias_step: ic.gyro_bias_random_walk * period.sqrt(),
             accel_bias,
             gyro_bias,
+            sf_sum: Vector3::zeros(),
+            sf_steps: 0,
         };
         let mocap = if cfg.mocap.enabled {
             let m = &cfg.mocap;
@@ -494,7 +300,7 @@ impl SensorSuite {
                 rng: sensor_rng(sim_seed, vehicle_id, SensorKind::Gps),
                 pos_sigma: g.pos_noise_m,
                 vel_sigma: g.vel_noise_m_s,
-                outlier_done: vec![false; vehicle_faults.gps_outliers.len()],
+                outlier_next: vehicle_faults.gps_outliers.iter().map(|o| o.at_s).collect(),
             })
         } else {
             None
@@ -545,11 +351,18 @@ impl SensorSuite {
         let faults = &self.faults;
 
         let imu = &mut self.imu;
+        // An integrating accelerometer: it reports the mean specific force
+        // over its sample interval (delta-velocity / interval), so short
+        // events such as a touchdown impulse are seen in full, not aliased.
+        imu.sf_sum += s.q.inverse_transform_vector(&(accel_world - GRAVITY));
+        imu.sf_steps += 1;
         if imu.schedule.fires(k) {
             let f = faults.noise_factor(SensorKind::Imu, t);
             let na = normal3(&mut imu.rng) * (imu.accel_sigma * f);
             let ng = normal3(&mut imu.rng) * (imu.gyro_sigma * f);
-            let specific = s.q.inverse_transform_vector(&(accel_world - GRAVITY));
+            let specific = imu.sf_sum / f64::from(imu.sf_steps.max(1));
+            imu.sf_sum = Vector3::zeros();
+            imu.sf_steps = 0;
             let accel = specific + imu.accel_bias + na;
             let gyro = s.w + imu.gyro_bias + faults.gyro_offset(t) + ng;
             // Bias random walk to the next sample.
@@ -584,15 +397,9 @@ impl SensorSuite {
                 let f = faults.noise_factor(SensorKind::Gps, t);
                 let mut p = s.p + normal3(&mut g.rng) * (g.pos_sigma * f);
                 let v = s.v + normal3(&mut g.rng) * (g.vel_sigma * f);
-                for (o, done) in faults.gps_outliers.iter().zip(g.outlier_done.iter_mut()) {
-                    let hit = if o.duration_s > 0.0 {
-                        t >= o.at_s && t <= o.at_s + o.duration_s
-                    } else {
-                        !*done && t >= o.at_s
-                    };
-                    if hit {
+                for (o, next) in faults.gps_outliers.iter().zip(g.outlier_next.iter_mut()) {
+                    if o.hits(t, next) {
                         p += Vector3::from(o.offset_m);
-                        *done = true;
                     }
                 }
                 if !faults.dropped(SensorKind::Gps, t) {

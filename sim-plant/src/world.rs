@@ -209,12 +209,16 @@ impl Body {
         self.ground_force = Vector3::zeros();
         if self.state.p.z < 0.0 {
             let speed = (-self.state.v.z).max(0.0);
+            // The ground stops the vehicle within this step: the mean
+            // acceleration of the step is the velocity change over it (the
+            // impulse an integrating IMU measures at touchdown).
+            let v_before = self.state.v;
             self.state.p.z = 0.0;
             self.state.v = Vector3::zeros();
             self.state.w = Vector3::zeros();
             self.state.q = level(&self.state.q);
             self.landed = true;
-            self.accel = Vector3::zeros();
+            self.accel = -v_before / dt;
             let id = self.id;
             if speed > opts.crash_speed_m_s {
                 self.crashed = true;

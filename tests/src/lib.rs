@@ -36,16 +36,18 @@ pub fn build() -> &'static PathBuf {
         let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
         let status = Command::new(cargo)
             .current_dir(workspace())
-            .args(["build", "--profile", &profile, "--bins", "--quiet"])
+            // `--workspace --all-targets` resolves features exactly as
+            // `cargo test --workspace` does (dev-dependencies included), so
+            // the binaries reuse the dependencies that run just compiled; a
+            // `--bins -p ...` build resolves a different feature set and
+            // rebuilds zenoh and its whole graph a second time.
             .args([
-                "-p",
-                "swarm-deploy",
-                "-p",
-                "swarm-plant",
-                "-p",
-                "swarm-agent",
-                "-p",
-                "swarm-coordinator",
+                "build",
+                "--profile",
+                &profile,
+                "--workspace",
+                "--all-targets",
+                "--quiet",
             ])
             .status()
             .expect("running cargo build");
@@ -199,6 +201,8 @@ pub struct Row {
     pub p: [f64; 3],
     pub est: Option<[f64; 3]>,
     pub reference: Option<[f64; 3]>,
+    /// Reported 1-σ of the estimate per axis (columns sx, sy, sz), m.
+    pub sigma: Option<[f64; 3]>,
 }
 
 pub struct Telemetry {
@@ -219,7 +223,7 @@ impl Telemetry {
         let mut rows = Vec::new();
         for l in lines {
             let f: Vec<&str> = l.split(',').collect();
-            let num = |k: &str| f[idx[k]].parse::<f64>().ok();
+            let num = |k: &str| idx.get(k).and_then(|&i| f.get(i)?.parse::<f64>().ok());
             let tri = |a: &str, b: &str, c: &str| Some([num(a)?, num(b)?, num(c)?]);
             rows.push(Row {
                 t: num("t").unwrap_or(f64::NAN),
@@ -228,6 +232,7 @@ impl Telemetry {
                 p: tri("x", "y", "z").unwrap_or([f64::NAN; 3]),
                 est: tri("ex", "ey", "ez"),
                 reference: tri("rx", "ry", "rz"),
+                sigma: tri("sx", "sy", "sz"),
             });
         }
         Ok(Self { rows })

@@ -7,6 +7,7 @@
 
 pub mod chi2;
 pub mod health;
+pub mod onboard_ukf;
 pub mod ukf;
 
 #[cfg(test)]
