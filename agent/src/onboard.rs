@@ -369,7 +369,7 @@ impl Onboard {
         let Estimator::Ukf(ukf) = &self.estimator else {
             return;
         };
-        if !ukf.estimate().is_some() || matches!(self.mode, Mode::Landed) {
+        if ukf.estimate().is_none() || matches!(self.mode, Mode::Landed) {
             return;
         }
         let health = ukf.health();

@@ -75,8 +75,8 @@ pub struct GpsOutlierFault {
     /// `[at_s, at_s + duration_s]`, s.
     #[serde(default)]
     pub duration_s: f64,
-    /// > 0: the outlier repeats every `every_s` seconds from `at_s`
-    /// (each repetition as above); 0: once.
+    /// Greater than 0: the outlier repeats every `every_s` seconds from `at_s`
+    /// (each repetition as above); `0`: once.
     #[serde(default)]
     pub every_s: f64,
 }
