@@ -29,6 +29,21 @@ pub struct Join {
 pub enum ActuatorCommand {
     /// Commanded rotor speeds, rad/s, rotors numbered as in the vehicle file.
     Rotors { speeds_rad_s: [f64; 4] },
+    /// Motor terminal voltages of a differential-drive robot (left, right),
+    /// V, held over the tick (the plant clamps them to the vehicle's
+    /// `voltage_limit_v`). The wheel-speed PI runs in the agent, at the
+    /// lockstep rate (1 kHz for ground robots, see `docs/ground-robot.md`).
+    Wheels { voltage_v: [f64; 2] },
+}
+
+impl ActuatorCommand {
+    /// Whether every number of the command is finite.
+    pub fn is_finite(&self) -> bool {
+        match self {
+            ActuatorCommand::Rotors { speeds_rad_s } => speeds_rad_s.iter().all(|w| w.is_finite()),
+            ActuatorCommand::Wheels { voltage_v } => voltage_v.iter().all(|v| v.is_finite()),
+        }
+    }
 }
 
 /// Telemetry carried with every command, used only for scoring and logs.
@@ -40,7 +55,8 @@ pub struct Telemetry {
     pub p_var: [f64; 3],
     /// Reference position at the tick's time, when tracking one, m.
     pub p_ref: Option<[f64; 3]>,
-    /// Current mode (`landed`, `takeoff`, `hover`, `track`, `land`, ...).
+    /// Current mode (`landed`, `takeoff`, `hover`, `track`, `land`, ...;
+    /// for ground robots the strategy state: `calibrate`, `collect`, ...).
     pub mode: String,
 }
 

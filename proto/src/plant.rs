@@ -52,6 +52,21 @@ pub enum EventKind {
     Liftoff {
         id: u32,
     },
+    /// A ground robot touched a wall of its table; `in_base` when its
+    /// centre was in its own base (the calibration bumps, not a collision).
+    WallContact {
+        id: u32,
+        in_base: bool,
+    },
+    /// A ground robot touched the scripted opponent of its table.
+    OpponentContact {
+        id: u32,
+    },
+    /// A ground robot deposited targets in its base; `score` is its total.
+    Scored {
+        id: u32,
+        score: u32,
+    },
     AgentJoined {
         id: u32,
     },
@@ -86,6 +101,9 @@ pub struct AgentReport {
     pub final_mode: String,
     pub collisions: u64,
     pub crashes: u64,
+    /// Ground robots: targets deposited in the base; `None` for multirotors.
+    #[serde(default)]
+    pub score: Option<u32>,
 }
 
 /// Reply to a [`PlantRequest`].
@@ -107,6 +125,9 @@ pub struct PlantReport {
     pub finished: bool,
     /// Sensor frame published → actuators received, wall µs, over all answered ticks.
     pub latency_us: Option<Percentiles>,
+    /// Sum of the ground robots' scores; `None` when the run has none.
+    #[serde(default)]
+    pub score: Option<u32>,
 }
 
 /// Percentiles of a sample.

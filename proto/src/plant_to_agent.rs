@@ -52,6 +52,18 @@ pub struct TruthSample {
     pub w: [f64; 3],
 }
 
+/// One laser-tower edge of a ground robot (report 001 §4.2): the tower
+/// angle, relative to the robot heading, at which the beam entered
+/// (`rising`) or left a retro-reflector.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TowerEdgeSample {
+    /// Time of the crossing, s.
+    pub t: f64,
+    /// Tower angle relative to the heading, `(−π, π]`, rad.
+    pub angle_rad: f64,
+    pub rising: bool,
+}
+
 /// One lockstep tick for one agent.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SensorFrame {
@@ -68,6 +80,14 @@ pub struct SensorFrame {
     pub gps: Vec<GpsSample>,
     pub baro: Vec<BaroSample>,
     pub truth: Option<TruthSample>,
+    /// Ground robots: cumulative wheel encoder counts (left, right) at `t`.
+    /// Absent for multirotors (and in frames of older plants).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub encoder_ticks: Option<[i64; 2]>,
+    /// Ground robots: laser-tower edges crossed since the previous frame,
+    /// oldest first.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub tower_edges: Vec<TowerEdgeSample>,
 }
 
 impl SensorFrame {
@@ -83,6 +103,8 @@ impl SensorFrame {
             gps: Vec::new(),
             baro: Vec::new(),
             truth: None,
+            encoder_ticks: None,
+            tower_edges: Vec::new(),
         }
     }
 }
