@@ -196,6 +196,97 @@ pub struct WorldConfig {
     pub boxes: Vec<WorldBox>,
 }
 
+/// A scripted opponent robot on a Eurobot table (report 001 §6.3): it
+/// follows the polyline `waypoints_m` at `speed_m_s`, pausing `pause_s[i]`
+/// on arriving at waypoint `i`, and never reacts to us. Table coordinates.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct OpponentScript {
+    /// Waypoints in table coordinates, m; the opponent starts at the first.
+    pub waypoints_m: Vec<[f64; 2]>,
+    /// Pause on arrival at each waypoint, s (one per waypoint).
+    pub pause_s: Vec<f64>,
+    pub speed_m_s: f64,
+    /// Radius of the opponent's body (a disc), m.
+    #[serde(default = "default_opponent_body_radius")]
+    pub body_radius_m: f64,
+    /// Radius of the retro-reflective beacon on top of it, m.
+    #[serde(default = "default_opponent_beacon_radius")]
+    pub beacon_radius_m: f64,
+}
+
+fn default_opponent_body_radius() -> f64 {
+    0.15
+}
+
+fn default_opponent_beacon_radius() -> f64 {
+    0.04
+}
+
+/// One Eurobot table (3 m × 2 m, the layout of `ArenaLayout::eurobot`) in
+/// the world, axis-aligned, its corner `(0, 0)` at `origin_m`. A ground
+/// vehicle belongs to the table whose rectangle contains its start `p`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct TableConfig {
+    /// World position of the table corner `(0, 0)`, m (z = 0).
+    #[serde(default)]
+    pub origin_m: [f64; 2],
+    /// The scripted opponent on this table, if any.
+    #[serde(default)]
+    pub opponent: Option<OpponentScript>,
+    /// Where the robot believes it was put down, table coordinates, m: the
+    /// start-up calibration against the base walls corrects it.
+    #[serde(default = "default_start_guess")]
+    pub start_guess_m: [f64; 2],
+    /// Heading the robot believes it was put down with, rad.
+    #[serde(default)]
+    pub start_guess_yaw_rad: f64,
+}
+
+fn default_start_guess() -> [f64; 2] {
+    [0.25, 1.70]
+}
+
+/// Settings of the differential-drive ground robots (`docs/ground-robot.md`).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct GroundConfig {
+    pub tables: Vec<TableConfig>,
+    /// Match length for the robots' strategy (they must be back in base by
+    /// then), s; `None` = the scenario's `duration_s`.
+    pub match_duration_s: Option<f64>,
+    /// Wheel slip: variance of each wheel's ground displacement per metre
+    /// rolled, m²/m.
+    pub slip_variance_per_m: f64,
+    /// Wheel slip: constant relative scale error of the (left, right) wheel.
+    pub slip_scale_error: [f64; 2],
+}
+
+impl Default for GroundConfig {
+    fn default() -> Self {
+        Self {
+            tables: Vec::new(),
+            match_duration_s: None,
+            slip_variance_per_m: 2.0e-5,
+            slip_scale_error: [0.002, -0.001],
+        }
+    }
+}
+
+impl GroundConfig {
+    /// Size of a Eurobot table, m.
+    pub const TABLE_SIZE_M: [f64; 2] = [3.0, 2.0];
+
+    /// Index of the table whose rectangle contains the world point `p`.
+    pub fn table_of(&self, p: [f64; 3]) -> Option<usize> {
+        self.tables.iter().position(|t| {
+            let (x, y) = (p[0] - t.origin_m[0], p[1] - t.origin_m[1]);
+            (0.0..=Self::TABLE_SIZE_M[0]).contains(&x) && (0.0..=Self::TABLE_SIZE_M[1]).contains(&y)
+        })
+    }
+}
+
 /// Which state estimate the agent flies on.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
@@ -397,6 +488,9 @@ pub struct Scenario {
     pub groups: Vec<VehicleGroup>,
     #[serde(default)]
     pub mission: Vec<MissionStep>,
+    /// Differential-drive robots' tables, opponents and slip.
+    #[serde(default)]
+    pub ground: GroundConfig,
 }
 
 impl Scenario {
@@ -512,6 +606,52 @@ impl Scenario {
             if (0..3).any(|k| b.min_m[k].partial_cmp(&b.max_m[k]) != Some(std::cmp::Ordering::Less))
             {
                 return bad(format!("world.boxes[{i}]: min_m must be below max_m"));
+            }
+        }
+        let g = &self.ground;
+        if !(g.slip_variance_per_m.is_finite() && g.slip_variance_per_m >= 0.0)
+            || g.slip_scale_error.iter().any(|e| !e.is_finite() || e.abs() >= 0.5)
+        {
+            return bad("ground.slip_variance_per_m must be >= 0 and |slip_scale_error| < 0.5".into());
+        }
+        if let Some(m) = g.match_duration_s {
+            if !(m.is_finite() && m > 0.0 && m <= self.duration_s) {
+                return bad(format!(
+                    "ground.match_duration_s must be in (0, duration_s], got {m}"
+                ));
+            }
+        }
+        for (i, t) in g.tables.iter().enumerate() {
+            let finite = t.origin_m.iter().chain(&t.start_guess_m).all(|x| x.is_finite())
+                && t.start_guess_yaw_rad.is_finite();
+            if !finite {
+                return bad(format!("ground.tables[{i}]: non-finite number"));
+            }
+            if let Some(o) = &t.opponent {
+                let ok = !o.waypoints_m.is_empty()
+                    && o.pause_s.len() == o.waypoints_m.len()
+                    && o.waypoints_m.iter().flatten().all(|x| x.is_finite())
+                    && o.pause_s.iter().all(|p| p.is_finite() && *p >= 0.0)
+                    && o.speed_m_s.is_finite()
+                    && o.speed_m_s > 0.0
+                    && o.body_radius_m > 0.0
+                    && o.beacon_radius_m > 0.0
+                    && o.beacon_radius_m <= o.body_radius_m;
+                if !ok {
+                    return bad(format!(
+                        "ground.tables[{i}].opponent: needs waypoints, one pause_s >= 0 per waypoint, speed_m_s > 0 and 0 < beacon_radius_m <= body_radius_m"
+                    ));
+                }
+            }
+        }
+        for (i, a) in g.tables.iter().enumerate() {
+            for b in &g.tables[i + 1..] {
+                let apart = (0..2).any(|k| {
+                    (a.origin_m[k] - b.origin_m[k]).abs() >= GroundConfig::TABLE_SIZE_M[k]
+                });
+                if !apart {
+                    return bad(format!("ground.tables[{i}] overlaps another table"));
+                }
             }
         }
         for (i, m) in self.mission.iter().enumerate() {
