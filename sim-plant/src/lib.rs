@@ -3,6 +3,7 @@
 //! The library is pure (dynamics, contacts, sensor models); the `runtime`
 //! feature adds the lockstep Zenoh node.
 pub mod ground;
+pub mod ground_world;
 pub mod lockstep;
 pub mod multirotor;
 pub mod open_loop;
