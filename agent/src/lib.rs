@@ -11,8 +11,10 @@ pub mod control;
 pub mod estimation;
 pub mod formation;
 pub mod ground;
+pub mod ground_onboard;
 #[cfg(feature = "runtime")]
 pub mod node;
 pub mod onboard;
 pub mod planning;
 pub mod reference;
+pub mod vehicle_onboard;

@@ -1,0 +1,47 @@
+//! The onboard software of whichever vehicle kind the agent drives, chosen
+//! from the vehicle file's `kind`: [`Onboard`] for multirotors,
+//! [`GroundOnboard`] for differential-drive robots. Both answer a sensor
+//! frame with one [`TickOutput`].
+
+use crate::ground_onboard::GroundOnboard;
+use crate::onboard::{Onboard, TickOutput};
+use swarm_core::scenario::{Scenario, VehicleEntry};
+use swarm_core::vehicle::VehicleSpec;
+use swarm_proto::operator::CommandKind;
+use swarm_proto::plant_to_agent::SensorFrame;
+
+pub enum VehicleOnboard {
+    Multirotor(Box<Onboard>),
+    Ground(Box<GroundOnboard>),
+}
+
+impl VehicleOnboard {
+    pub fn new(
+        scenario: &Scenario,
+        entry: &VehicleEntry,
+        spec: VehicleSpec,
+    ) -> Result<Self, String> {
+        match spec {
+            VehicleSpec::Multirotor(m) => Onboard::new(scenario, entry, m)
+                .map(|o| Self::Multirotor(Box::new(o)))
+                .map_err(|e| e.to_string()),
+            VehicleSpec::DiffDrive(d) => GroundOnboard::new(scenario, entry, d)
+                .map(|o| Self::Ground(Box::new(o)))
+                .map_err(|e| e.to_string()),
+        }
+    }
+
+    pub fn step(&mut self, frame: &SensorFrame) -> TickOutput {
+        match self {
+            Self::Multirotor(o) => o.step(frame),
+            Self::Ground(o) => o.step(frame),
+        }
+    }
+
+    pub fn command(&mut self, at_t: Option<f64>, cmd: CommandKind) -> Result<(), String> {
+        match self {
+            Self::Multirotor(o) => o.command(at_t, cmd),
+            Self::Ground(o) => o.command(at_t, cmd),
+        }
+    }
+}
