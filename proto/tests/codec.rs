@@ -150,6 +150,7 @@ fn report() -> PlantReport {
             final_mode: "landed".into(),
             collisions: 0,
             crashes: 0,
+            score: None,
         }],
         malformed: 0,
         finished: true,
@@ -160,7 +161,37 @@ fn report() -> PlantReport {
             max: 900.0,
             count: 2000,
         }),
+        score: None,
     }
+}
+
+/// A ground robot's frame: encoder counts and tower edges, nothing else.
+fn ground_frame() -> SensorFrame {
+    let mut f = SensorFrame::new(5, 1000, 1.0, 0.001);
+    f.encoder_ticks = Some([123_456, -7]);
+    f.tower_edges.push(TowerEdgeSample {
+        t: 0.9995,
+        angle_rad: -3.1,
+        rising: true,
+    });
+    f
+}
+
+fn wheels() -> AgentToPlant {
+    AgentToPlant::Actuators(Actuators {
+        schema: SCHEMA_VERSION,
+        id: 5,
+        tick: 1000,
+        command: ActuatorCommand::Wheels {
+            voltage_v: [3.5, -24.0],
+        },
+        telemetry: Telemetry {
+            p_est: [0.25, 1.7, 0.0],
+            p_var: [1e-5, 1e-5, 0.0],
+            p_ref: None,
+            mode: "collect".into(),
+        },
+    })
 }
 
 fn round_trip<T: Serialize + DeserializeOwned + PartialEq + Debug>(m: &T) -> Vec<u8> {
@@ -175,6 +206,23 @@ fn all_encoded() -> Vec<(&'static str, Vec<u8>)> {
     let mut v = vec![
         ("frame", round_trip(&frame())),
         ("actuators", round_trip(&actuators())),
+        ("ground_frame", round_trip(&ground_frame())),
+        ("wheels", round_trip(&wheels())),
+        (
+            "ground_report",
+            round_trip(&PlantReport {
+                score: Some(3),
+                ..report()
+            }),
+        ),
+        (
+            "scored",
+            round_trip(&PlantEvent {
+                schema: SCHEMA_VERSION,
+                t: 24.0,
+                event: EventKind::Scored { id: 5, score: 2 },
+            }),
+        ),
         ("join", round_trip(&join())),
         ("state", round_trip(&state())),
         ("report", round_trip(&report())),
@@ -234,6 +282,45 @@ fn decode_all(bytes: &[u8]) {
     let _ = decode::<PlantRequest>(bytes);
     let _ = decode::<Health>(bytes);
     let _ = swarm_proto::codec::decode_unversioned::<CaptRequest>(bytes);
+}
+
+/// Frames of a plant without the ground fields decode with them empty, and
+/// multirotor frames do not carry them on the wire.
+#[test]
+fn ground_fields_are_optional_on_the_wire() {
+    #[derive(Serialize)]
+    struct OldFrame {
+        schema: u16,
+        id: u32,
+        tick: u64,
+        t: f64,
+        dt: f64,
+        imu: Vec<ImuSample>,
+        mocap: Vec<MocapSample>,
+        gps: Vec<GpsSample>,
+        baro: Vec<BaroSample>,
+        truth: Option<TruthSample>,
+    }
+    let old = OldFrame {
+        schema: SCHEMA_VERSION,
+        id: 1,
+        tick: 2,
+        t: 0.01,
+        dt: 0.005,
+        imu: vec![],
+        mocap: vec![],
+        gps: vec![],
+        baro: vec![],
+        truth: None,
+    };
+    let f: SensorFrame = decode(&encode(&old).unwrap()).unwrap();
+    assert_eq!(f.encoder_ticks, None);
+    assert!(f.tower_edges.is_empty());
+    let bytes = encode(&SensorFrame::new(1, 2, 0.01, 0.005)).unwrap();
+    let text = String::from_utf8_lossy(&bytes);
+    assert!(!text.contains("encoder_ticks") && !text.contains("tower_edges"));
+    let bytes = encode(&ground_frame()).unwrap();
+    assert!(String::from_utf8_lossy(&bytes).contains("encoder_ticks"));
 }
 
 #[test]

@@ -8,6 +8,7 @@
 //! `--rate max` runs as fast as the barrier allows; `--rate 1.0` paces the
 //! same loop to the wall clock (the deadline is then the tick's wall time).
 
+use crate::ground_world::{self, GroundWorld};
 use crate::lockstep::Barrier;
 use crate::multirotor::MultirotorState;
 use crate::scoring::Scorer;
@@ -113,14 +114,41 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
     let mut world = World::from_config(&sim, &scenario.world);
     let faults = scenario.faults.clone();
     let mut vehicles: BTreeMap<u32, Vehicle> = BTreeMap::new();
-    for entry in &scenario.vehicles {
-        let params = match VehicleSpec::resolve(&entry.vehicle, &vdir)? {
+    let specs = scenario
+        .vehicles
+        .iter()
+        .map(|e| -> Result<_> { Ok((e, VehicleSpec::resolve(&e.vehicle, &vdir)?)) })
+        .collect::<Result<Vec<_>>>()?;
+    let has_ground = specs
+        .iter()
+        .any(|(_, s)| matches!(s, VehicleSpec::DiffDrive(_)));
+    let mut ground = GroundWorld::new(&scenario.ground, &sim, has_ground)?;
+    for (entry, spec) in specs {
+        let params = match spec {
             VehicleSpec::Multirotor(m) => m,
-            other => bail!(
-                "vehicle {}: kind of '{}' not supported by this plant yet",
-                entry.id,
-                other.name()
-            ),
+            VehicleSpec::DiffDrive(d) => {
+                let name = d.name.clone();
+                ground
+                    .add(entry, d, sim.seed)
+                    .with_context(|| format!("adding ground vehicle {}", entry.id))?;
+                vehicles.insert(
+                    entry.id,
+                    Vehicle {
+                        name,
+                        truth_to_agent: false,
+                        sensors: SensorSuite::new(
+                            &scenario.sensors,
+                            &faults,
+                            sim.seed,
+                            entry.id,
+                            dt_phys,
+                        )
+                        .with_context(|| format!("sensors of vehicle {}", entry.id))?,
+                        pending: SensorFrame::new(entry.id, 0, 0.0, dt_ctrl),
+                    },
+                );
+                continue;
+            }
         };
         let state = MultirotorState::at_rest(Vector3::from(entry.p), entry.yaw);
         world
@@ -229,7 +257,7 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
         "plant up, waiting for agents"
     );
 
-    let mut barrier: Barrier<[f64; 4]> = Barrier::new(50);
+    let mut barrier: Barrier<ActuatorCommand> = Barrier::new(50);
     let mut alive: BTreeMap<u32, bool> = BTreeMap::new();
     let mut stats = DecodeStats::default();
     let mut scorer = Scorer::default();
@@ -275,7 +303,9 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
                                             j.id, j.vehicle, vehicles[&j.id].name
                                         ),
                                     );
-                                } else if barrier.join(j.id, [0.0; 4]) {
+                                } else if barrier
+                                    .join(j.id, ground_world::idle_command(ground.contains(j.id)))
+                                {
                                     tracing::info!(id = j.id, tick, "agent joined");
                                     publish_event(
                                         &events_pub,
@@ -287,10 +317,14 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
                                 }
                             }
                             AgentToPlant::Actuators(a) => {
-                                let ActuatorCommand::Rotors { speeds_rad_s } = a.command;
-                                if speeds_rad_s.iter().any(|w| !w.is_finite()) {
-                                    stats.record(&key, &"non-finite rotor speeds");
-                                } else if barrier.answer(a.id, a.tick, tick, speeds_rad_s) {
+                                if !a.command.is_finite() {
+                                    stats.record(&key, &"non-finite actuator command");
+                                } else if !ground_world::command_fits(
+                                    ground.contains(a.id),
+                                    &a.command,
+                                ) {
+                                    stats.record(&key, &"command of the wrong vehicle kind");
+                                } else if barrier.answer(a.id, a.tick, tick, a.command) {
                                     if let Some(sent) = sent_at.get(&a.id) {
                                         latencies_us.push(sent.elapsed().as_secs_f64() * 1e6);
                                     }
@@ -310,6 +344,7 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
                     if !up && barrier.leave(id).is_some() {
                         tracing::info!(id, tick, "agent left");
                         let _ = world.remove(id);
+                        ground.remove(id);
                         publish_event(&events_pub, &mut events_log, t, EventKind::AgentLeft { id })
                             .await;
                     }
@@ -337,6 +372,7 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
                                 &crashes,
                                 stats.total(),
                                 false,
+                                &ground,
                             );
                             reply(q, &r).await;
                         }
@@ -396,6 +432,17 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
         // sensor frames
         answers.clear();
         for id in barrier.ids() {
+            if ground.contains(id) {
+                if let Some(pubr) = sensor_pubs.get(&id) {
+                    let mut frame = SensorFrame::new(id, tick, t, dt_ctrl);
+                    ground.fill_frame(id, &mut frame);
+                    sent_at.insert(id, Instant::now());
+                    pubr.put(encode(&frame)?)
+                        .await
+                        .map_err(|e| anyhow!("publishing sensors: {e}"))?;
+                }
+                continue;
+            }
             let (Some(v), Some(pubr), Some(state)) = (
                 vehicles.get_mut(&id),
                 sensor_pubs.get(&id),
@@ -450,6 +497,16 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
             next_telemetry_t = t + TELEMETRY_PERIOD_S;
         }
         for id in barrier.ids() {
+            if let Some(gt) = ground.truth(id) {
+                let tel = answers.get(&id).map(|a| &a.telemetry);
+                let (truth, est) = (Vector3::from(gt.p), tel.map(|a| Vector3::from(a.p_est)));
+                let mode = tel.map(|a| a.mode.as_str()).unwrap_or("missed");
+                scorer.record(id, &truth, est.as_ref(), None, mode);
+                if let (true, Some(w)) = (write_row, telemetry.as_mut()) {
+                    writeln!(w, "{}", ground_world::telemetry_row(t, id, mode, &gt, tel))?;
+                }
+                continue;
+            }
             let Some(state) = world.body(id).map(|b| &b.state) else {
                 continue;
             };
@@ -481,10 +538,30 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
         }
         // physics
         for (id, cmd) in barrier.commands() {
-            let _ = world.set_command(id, *cmd);
+            let _ = match *cmd {
+                ActuatorCommand::Rotors { speeds_rad_s } => {
+                    world.set_command(id, speeds_rad_s).map_err(|e| e.to_string())
+                }
+                ActuatorCommand::Wheels { voltage_v } => {
+                    ground.set_command(id, voltage_v).map_err(|e| e.to_string())
+                }
+            };
         }
-        for _ in 0..steps_per_tick {
+        for step in 0..steps_per_tick {
             let events = world.step(dt_phys);
+            if !ground.is_empty() {
+                let t_step = t + (step + 1) as f64 * dt_phys;
+                for e in ground.step(t_step, dt_phys, &ground_world::aerial(&world)) {
+                    if e.collision {
+                        collisions += 1;
+                        for id in &e.involved {
+                            *per_agent_collisions.entry(*id).or_default() += 1;
+                        }
+                    }
+                    tracing::info!(event = ?e.kind, t = t_step, "ground event");
+                    publish_event(&events_pub, &mut events_log, t_step, e.kind).await;
+                }
+            }
             let k = world.steps();
             for (id, v) in vehicles.iter_mut() {
                 if let Some(b) = world.body(*id) {
@@ -541,6 +618,7 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
         &crashes,
         stats.total(),
         true,
+        &ground,
     );
     final_report.latency_us = percentiles(&mut latencies_us);
     for q in pending_stop {
@@ -617,6 +695,7 @@ fn report(
     crashes: &BTreeMap<u32, u64>,
     malformed: u64,
     finished: bool,
+    ground: &GroundWorld,
 ) -> PlantReport {
     let agents = scorer
         .agents
@@ -633,6 +712,7 @@ fn report(
             final_mode: s.final_mode.clone(),
             collisions: per_agent_collisions.get(id).copied().unwrap_or(0),
             crashes: crashes.get(id).copied().unwrap_or(0),
+            score: ground.score_of(*id),
         })
         .collect();
     PlantReport {
@@ -642,13 +722,17 @@ fn report(
         ticks,
         missed_ticks: missed.values().sum(),
         collisions,
-        min_separation_m: world.stats().min_separation_m,
+        min_separation_m: ground_world::min_option(
+            world.stats().min_separation_m,
+            ground.min_separation_m(),
+        ),
         est_rmse_m: finite(scorer.est_rmse()),
         track_rmse_m: finite(scorer.track_rmse()),
         agents,
         malformed,
         finished,
         latency_us: None,
+        score: ground.total_score(),
     }
 }
 
