@@ -1,4 +1,7 @@
-//! The agent's runtime shell: tokio + Zenoh around [`crate::onboard::Onboard`].
+//! The agent's runtime shell: tokio + Zenoh around the vehicle's onboard
+//! software ([`crate::vehicle_onboard::VehicleOnboard`]: the multirotor
+//! [`crate::onboard::Onboard`] or the ground robot's
+//! [`crate::ground_onboard::GroundOnboard`], chosen by the vehicle file's kind).
 //!
 //! Keys (see `docs/KEYS.md`): subscribes to its sensor frames and commands,
 //! publishes actuator commands (every tick) and its state (50 Hz of
@@ -6,7 +9,7 @@
 //! lockstep barrier with a `Join` message repeated until the first frame
 //! arrives, and exits 0 when the plant leaves after having been seen.
 
-use crate::onboard::Onboard;
+use crate::vehicle_onboard::VehicleOnboard;
 use anyhow::{anyhow, bail, Context, Result};
 use std::path::PathBuf;
 use std::time::Duration;
@@ -56,7 +59,7 @@ enum Input {
 
 /// What the sensor-frame callback owns: the onboard software and its outputs.
 struct Tick {
-    onboard: Onboard,
+    onboard: VehicleOnboard,
     stats: DecodeStats,
     joined: bool,
     next_state_t: f64,
@@ -76,17 +79,10 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         })?
         .clone();
     let dir = args.vehicles.clone().unwrap_or_else(default_vehicle_dir);
-    let params = match VehicleSpec::resolve(&entry.vehicle, &dir)? {
-        VehicleSpec::Multirotor(m) => m,
-        other => bail!(
-            "agent {}: vehicle kind of '{}' is not supported by this agent",
-            args.id,
-            other.name()
-        ),
-    };
-    let vehicle_name = params.name.clone();
-    let onboard =
-        Onboard::new(&scenario, &entry, params).context("building the onboard software")?;
+    let spec = VehicleSpec::resolve(&entry.vehicle, &dir)?;
+    let vehicle_name = spec.name().to_string();
+    let onboard = VehicleOnboard::new(&scenario, &entry, spec)
+        .map_err(|e| anyhow!("agent {}: building the onboard software: {e}", args.id))?;
 
     let keys = args.net.keys()?;
     let session = args.net.open(&format!("agent-{}", args.id)).await?;

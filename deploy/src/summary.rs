@@ -17,6 +17,9 @@ pub struct Summary {
     pub est_rmse_m: Option<f64>,
     pub track_rmse_m: Option<f64>,
     pub missed_ticks: u64,
+    /// Targets the ground robots deposited in their bases (sum); `null`
+    /// without ground robots.
+    pub score: Option<u32>,
     /// Exit status of every child, `0` when all is well.
     pub exit_codes: Vec<(String, i32)>,
     pub run_dir: String,
@@ -40,6 +43,7 @@ impl Summary {
             est_rmse_m: r.est_rmse_m,
             track_rmse_m: r.track_rmse_m,
             missed_ticks: r.missed_ticks,
+            score: r.score,
             exit_codes: Vec::new(),
             run_dir: run_dir.to_string(),
             ok: true,
