@@ -111,10 +111,11 @@ impl GroundOnboard {
         let d = [ticks[0] - self.ticks[0], ticks[1] - self.ticks[1]];
         self.ticks = ticks;
         self.edges.clear();
-        self.edges.extend(frame.tower_edges.iter().map(|e| TowerEdge {
-            angle_rad: e.angle_rad,
-            rising: e.rising,
-        }));
+        self.edges
+            .extend(frame.tower_edges.iter().map(|e| TowerEdge {
+                angle_rad: e.angle_rad,
+                rising: e.rising,
+            }));
         let act = self.stack.step(
             StackFrame {
                 time_s: frame.t,
@@ -141,11 +142,7 @@ impl GroundOnboard {
             t: frame.t,
             id: self.id,
             p,
-            v: [
-                v * pose.theta_rad.cos(),
-                v * pose.theta_rad.sin(),
-                0.0,
-            ],
+            v: [v * pose.theta_rad.cos(), v * pose.theta_rad.sin(), 0.0],
             q_wxyz: [c, 0.0, 0.0, s],
             w: [0.0, 0.0, yaw_rate],
             mode: act.mode.to_string(),

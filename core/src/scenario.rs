@@ -610,9 +610,13 @@ impl Scenario {
         }
         let g = &self.ground;
         if !(g.slip_variance_per_m.is_finite() && g.slip_variance_per_m >= 0.0)
-            || g.slip_scale_error.iter().any(|e| !e.is_finite() || e.abs() >= 0.5)
+            || g.slip_scale_error
+                .iter()
+                .any(|e| !e.is_finite() || e.abs() >= 0.5)
         {
-            return bad("ground.slip_variance_per_m must be >= 0 and |slip_scale_error| < 0.5".into());
+            return bad(
+                "ground.slip_variance_per_m must be >= 0 and |slip_scale_error| < 0.5".into(),
+            );
         }
         if let Some(m) = g.match_duration_s {
             if !(m.is_finite() && m > 0.0 && m <= self.duration_s) {
@@ -622,7 +626,11 @@ impl Scenario {
             }
         }
         for (i, t) in g.tables.iter().enumerate() {
-            let finite = t.origin_m.iter().chain(&t.start_guess_m).all(|x| x.is_finite())
+            let finite = t
+                .origin_m
+                .iter()
+                .chain(&t.start_guess_m)
+                .all(|x| x.is_finite())
                 && t.start_guess_yaw_rad.is_finite();
             if !finite {
                 return bad(format!("ground.tables[{i}]: non-finite number"));

@@ -51,7 +51,9 @@ pub enum GroundWorldError {
     Rate { physics_hz: f64, control_hz: f64 },
     #[error("ground vehicle {0}: its start p is on no [[ground.tables]] table")]
     NoTable(u32),
-    #[error("ground vehicle {id}: table {table} already holds vehicle {other} (one robot per table)")]
+    #[error(
+        "ground vehicle {id}: table {table} already holds vehicle {other} (one robot per table)"
+    )]
     TableTaken { id: u32, table: usize, other: u32 },
     #[error("ground vehicle {0}: id already in the ground world")]
     Duplicate(u32),
@@ -182,7 +184,11 @@ impl GroundWorld {
             scale_error: self.config.slip_scale_error,
         };
         let s = seed ^ (u64::from(entry.id) << 32) ^ 0x6772_6f75_6e64;
-        let tower = LaserTower::new(params.tower_rate_hz, params.tower_angle_noise_rad, s ^ 0x5eed);
+        let tower = LaserTower::new(
+            params.tower_rate_hz,
+            params.tower_angle_noise_rad,
+            s ^ 0x5eed,
+        );
         let opponent = tc.opponent.as_ref().map(|o| ScriptedOpponent {
             waypoints_m: o.waypoints_m.clone(),
             pause_s: o.pause_s.clone(),
@@ -242,9 +248,7 @@ impl GroundWorld {
             let before = r.drive.pose();
             r.drive.step(r.voltage_v, &self.layout, body, dt);
             let after = r.drive.pose();
-            let out = r
-                .tower
-                .step(before, after, &self.layout, beacon, t_s, dt);
+            let out = r.tower.step(before, after, &self.layout, beacon, t_s, dt);
             r.edges.extend(out.edges.iter().map(|e| TowerEdgeSample {
                 t: e.time_s,
                 angle_rad: e.angle_rad,
@@ -262,10 +266,7 @@ impl GroundWorld {
                     collision: false,
                 });
             }
-            r.v_m_s = [
-                (after.x_m - before.x_m) / dt,
-                (after.y_m - before.y_m) / dt,
-            ];
+            r.v_m_s = [(after.x_m - before.x_m) / dt, (after.y_m - before.y_m) / dt];
             r.yaw_rate_rad_s = wrap_pi(after.theta_rad - before.theta_rad) / dt;
             let c = r.drive.contact_counts();
             // Backing into the walls of its own base is how the robot
@@ -295,7 +296,11 @@ impl GroundWorld {
                 r.counts.obstacle,
                 EventKind::ObstacleContact { id, obstacle },
             );
-            new_contact(c.opponent, r.counts.opponent, EventKind::OpponentContact { id });
+            new_contact(
+                c.opponent,
+                r.counts.opponent,
+                EventKind::OpponentContact { id },
+            );
             r.counts = c;
         }
         self.pair_contacts(aerial, &mut events);
@@ -399,7 +404,9 @@ impl GroundWorld {
 /// The command a robot holds before its first answer: motors off / rotors stopped.
 pub fn idle_command(ground: bool) -> ActuatorCommand {
     if ground {
-        ActuatorCommand::Wheels { voltage_v: [0.0; 2] }
+        ActuatorCommand::Wheels {
+            voltage_v: [0.0; 2],
+        }
     } else {
         ActuatorCommand::Rotors {
             speeds_rad_s: [0.0; 4],
@@ -532,7 +539,8 @@ mod tests {
     #[test]
     fn robots_go_on_the_table_under_their_start_one_per_table() {
         let mut g = GroundWorld::new(&two_tables(), &sim_1khz(), true).unwrap();
-        g.add(&entry(1, [0.27, 1.68, 0.0], 0.0), eurobot(), 1).unwrap();
+        g.add(&entry(1, [0.27, 1.68, 0.0], 0.0), eurobot(), 1)
+            .unwrap();
         assert_eq!(
             g.add(&entry(2, [0.5, 1.0, 0.0], 0.0), eurobot(), 1),
             Err(GroundWorldError::TableTaken {
@@ -545,7 +553,8 @@ mod tests {
             g.add(&entry(3, [3.5, 1.0, 0.0], 0.0), eurobot(), 1),
             Err(GroundWorldError::NoTable(3))
         );
-        g.add(&entry(4, [4.27, 1.68, 0.0], 0.0), eurobot(), 1).unwrap();
+        g.add(&entry(4, [4.27, 1.68, 0.0], 0.0), eurobot(), 1)
+            .unwrap();
         let t = g.truth(4).unwrap();
         assert!((t.p[0] - 4.27).abs() < 1e-12 && (t.p[1] - 1.68).abs() < 1e-12);
         assert_eq!(g.in_base(4), Some(true));
@@ -561,7 +570,8 @@ mod tests {
     fn open_loop_drive_counts_ticks_edges_and_one_contact_episode() {
         let mut g = GroundWorld::new(&two_tables(), &sim_1khz(), true).unwrap();
         let p = eurobot();
-        g.add(&entry(1, [0.3, 1.0, 0.0], 0.0), p.clone(), 1).unwrap();
+        g.add(&entry(1, [0.3, 1.0, 0.0], 0.0), p.clone(), 1)
+            .unwrap();
         g.set_command(1, [12.0, 12.0]).unwrap();
         let dt = 1e-3;
         let mut contacts = 0;
@@ -577,7 +587,11 @@ mod tests {
         let t = g.truth(1).unwrap();
         // Wheels rolled at least the distance travelled.
         let rolled = ticks[0] as f64 * p.rad_per_tick() * p.wheel_radius_m;
-        assert!(rolled >= t.p[0] - 0.3 - 0.01, "rolled {rolled}, at {:?}", t.p);
+        assert!(
+            rolled >= t.p[0] - 0.3 - 0.01,
+            "rolled {rolled}, at {:?}",
+            t.p
+        );
         // 2 s at 15 rev/s, 3 beacons × 2 edges (minus occlusions by the box).
         assert!((150..=185).contains(&edges), "{edges} edges");
         // The central obstacle spans x 1.3–1.7 at y 0.8–1.2: the robot hits it.
@@ -588,14 +602,17 @@ mod tests {
     #[test]
     fn multirotor_low_over_a_robot_is_a_contact_high_above_is_not() {
         let mut g = GroundWorld::new(&two_tables(), &sim_1khz(), true).unwrap();
-        g.add(&entry(1, [0.27, 1.68, 0.0], 0.0), eurobot(), 1).unwrap();
+        g.add(&entry(1, [0.27, 1.68, 0.0], 0.0), eurobot(), 1)
+            .unwrap();
         let ev = g.step(0.001, 0.001, &[(9, [0.3, 1.7, 1.0], 0.1)]);
         assert!(ev.is_empty());
         let ev = g.step(0.002, 0.001, &[(9, [0.3, 1.7, 0.3], 0.1)]);
         assert_eq!(ev.len(), 1);
         assert_eq!(ev[0].involved, vec![1, 9]);
         // Still touching: the same episode.
-        assert!(g.step(0.003, 0.001, &[(9, [0.3, 1.7, 0.3], 0.1)]).is_empty());
+        assert!(g
+            .step(0.003, 0.001, &[(9, [0.3, 1.7, 0.3], 0.1)])
+            .is_empty());
         assert!((g.min_separation_m().unwrap() - (0.03f64.hypot(0.02)).hypot(0.3)).abs() < 1e-9);
     }
 }

@@ -539,9 +539,9 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
         // physics
         for (id, cmd) in barrier.commands() {
             let _ = match *cmd {
-                ActuatorCommand::Rotors { speeds_rad_s } => {
-                    world.set_command(id, speeds_rad_s).map_err(|e| e.to_string())
-                }
+                ActuatorCommand::Rotors { speeds_rad_s } => world
+                    .set_command(id, speeds_rad_s)
+                    .map_err(|e| e.to_string()),
                 ActuatorCommand::Wheels { voltage_v } => {
                     ground.set_command(id, voltage_v).map_err(|e| e.to_string())
                 }

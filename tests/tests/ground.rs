@@ -75,7 +75,10 @@ fn eurobot_match_scores_without_contact_and_ends_in_base() {
     }
     assert!((f(&s["sim_time_s"]) - 32.0).abs() < 1e-6, "{s}");
     assert_eq!(s["missed_ticks"], 0, "{s}");
-    assert!(s["score"].as_u64().unwrap_or(0) >= 1, "no target scored: {s}");
+    assert!(
+        s["score"].as_u64().unwrap_or(0) >= 1,
+        "no target scored: {s}"
+    );
     assert_eq!(s["collisions"], 0, "contacts: {s}");
     let a = &run.report["agents"][0];
     assert_eq!(a["final_mode"], "end", "{a}");
@@ -86,7 +89,14 @@ fn eurobot_match_scores_without_contact_and_ends_in_base() {
     eprintln!("est_rmse_m {est:.4} (tolerance {tol:.4})");
     assert!(est <= tol, "est RMSE {est} > {tol}");
     // The strategy's states are what the agent reported as its mode.
-    for m in ["calibrate", "leave_base", "collect", "return", "deposit", "end"] {
+    for m in [
+        "calibrate",
+        "leave_base",
+        "collect",
+        "return",
+        "deposit",
+        "end",
+    ] {
         assert!(
             tel.rows.iter().any(|r| r.id == 0 && r.mode == m),
             "never in mode {m}"
@@ -116,7 +126,9 @@ fn two_ground_robots_and_two_quadrotors_share_one_plant() {
                 // It left its base (a 24 s match is too short to fetch a
                 // target and be home in time) and is back in it at the end.
                 assert!(
-                    tel.rows.iter().any(|r| r.id == id && r.mode == "leave_base"),
+                    tel.rows
+                        .iter()
+                        .any(|r| r.id == id && r.mode == "leave_base"),
                     "robot {id} never left its base"
                 );
                 assert_eq!(a["final_mode"], "end", "{a}");
