@@ -440,8 +440,9 @@ pub fn min_option(a: Option<f64>, b: Option<f64>) -> Option<f64> {
     }
 }
 
-/// One `telemetry.csv` row (`t,id,mode,x,y,z,ex,ey,ez,rx,ry,rz,vx,vy,vz,roll,pitch,yaw`)
-/// of a ground robot: truth, the agent's estimate, no reference.
+/// One `telemetry.csv` row
+/// (`t,id,mode,x,y,z,ex,ey,ez,rx,ry,rz,vx,vy,vz,roll,pitch,yaw,sx,sy,sz`) of
+/// a ground robot: truth, the agent's estimate and its 1-σ, no reference.
 pub fn telemetry_row(
     t: f64,
     id: u32,
@@ -452,8 +453,14 @@ pub fn telemetry_row(
     let est = tel
         .map(|a| format!("{:.6},{:.6},{:.6}", a.p_est[0], a.p_est[1], a.p_est[2]))
         .unwrap_or_else(|| ",,".into());
+    let sig = tel
+        .map(|a| {
+            let s = a.p_var.map(|v| v.max(0.0).sqrt());
+            format!("{:.6},{:.6},{:.6}", s[0], s[1], s[2])
+        })
+        .unwrap_or_else(|| ",,".into());
     format!(
-        "{t:.4},{id},{mode},{:.6},{:.6},{:.6},{est},,,,{:.5},{:.5},{:.5},0.00000,0.00000,{:.5}",
+        "{t:.4},{id},{mode},{:.6},{:.6},{:.6},{est},,,,{:.5},{:.5},{:.5},0.00000,0.00000,{:.5},{sig}",
         gt.p[0], gt.p[1], gt.p[2], gt.v[0], gt.v[1], gt.v[2], gt.yaw_rad
     )
 }
