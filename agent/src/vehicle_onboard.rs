@@ -3,6 +3,7 @@
 //! [`GroundOnboard`] for differential-drive robots. Both answer a sensor
 //! frame with one [`TickOutput`].
 
+use crate::estimation::FilterStats;
 use crate::ground_onboard::GroundOnboard;
 use crate::onboard::{Onboard, TickOutput};
 use swarm_core::scenario::{Scenario, VehicleEntry};
@@ -35,6 +36,14 @@ impl VehicleOnboard {
         match self {
             Self::Multirotor(o) => o.step(frame),
             Self::Ground(o) => o.step(frame),
+        }
+    }
+
+    /// The multirotor UKF's counters, when it is the estimator.
+    pub fn filter_stats(&self) -> Option<FilterStats> {
+        match self {
+            Self::Multirotor(o) => o.filter_stats(),
+            Self::Ground(_) => None,
         }
     }
 
