@@ -6,8 +6,11 @@
 //! bytes. Mission steps of the scenario are queued with their simulation
 //! times; operator commands arrive through [`Onboard::command`].
 
-use crate::control::{ControlError, Se3Controller, Se3Gains, VehicleState};
+use crate::control::{
+    ControlError, Mode as ControlMode, Se3Gains, Supervisor, SupervisorConfig, VehicleState,
+};
 use crate::estimation::mocap::MocapEstimator;
+use crate::planning::fly::{plan_from_reference, FlyOptions};
 use crate::reference::{Periodic, Reference};
 use nalgebra::Vector3;
 use swarm_core::scenario::{EstimatorKind, MissionAction, Scenario, VehicleEntry};
@@ -15,7 +18,7 @@ use swarm_core::so3;
 use swarm_core::vehicle::MultirotorParams;
 use swarm_proto::agent_state::AgentState;
 use swarm_proto::agent_to_plant::{ActuatorCommand, Telemetry};
-use swarm_proto::operator::CommandKind;
+use swarm_proto::operator::{CommandKind, CommandWaypoint};
 use swarm_proto::plant_to_agent::SensorFrame;
 use swarm_proto::trajectory::{FlatOutputs, Trajectory};
 use swarm_proto::SCHEMA_VERSION;
@@ -25,10 +28,18 @@ use swarm_proto::SCHEMA_VERSION;
 const LAND_TARGET_BELOW_GROUND_M: f64 = 0.05;
 /// Below this estimated height after a landing the rotors are stopped, m.
 const LANDED_HEIGHT_M: f64 = 0.03;
+/// Largest number of waypoints of one `fly_waypoints` command.
+const MAX_FLY_WAYPOINTS: usize = 1000;
 
-/// The agent's flight mode (published as the lowercase `mode` string).
+/// The agent's flight mode. The published `mode` string is this mode's,
+/// except while the controller supervisor is not tracking the reference:
+/// then it is the supervisor's (`recover` or `hover`), see
+/// [`Onboard::mode_str`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Mode {
+    /// Started in the air (thrown, inverted): the supervisor recovers to
+    /// hover; then the agent holds where hover was reached.
+    Recover,
     Landed,
     Takeoff,
     Hover,
@@ -39,6 +50,7 @@ pub enum Mode {
 impl Mode {
     pub fn as_str(&self) -> &'static str {
         match self {
+            Mode::Recover => "recover",
             Mode::Landed => "landed",
             Mode::Takeoff => "takeoff",
             Mode::Hover => "hover",
@@ -74,7 +86,8 @@ pub struct Onboard {
     start: Vector3<f64>,
     start_yaw: f64,
     estimator: Estimator,
-    controller: Se3Controller,
+    supervisor: Supervisor,
+    control_mode: ControlMode,
     gains: Se3Gains,
     queue: Vec<(f64, CommandKind)>,
     reference: Reference,
@@ -152,6 +165,26 @@ pub fn mission_commands(scenario: &Scenario, entry: &VehicleEntry) -> Vec<(f64, 
                     laps: *laps,
                     ramp_s: *ramp_s,
                 },
+                MissionAction::FlyWaypoints {
+                    waypoints,
+                    v_max_m_s,
+                    a_max_m_s2,
+                    max_thrust_fraction,
+                    refine_times,
+                    relative,
+                } => CommandKind::FlyWaypoints {
+                    waypoints: waypoints
+                        .iter()
+                        .map(|w| CommandWaypoint {
+                            p_m: abs(w.p_m, *relative),
+                            yaw_rad: w.yaw_rad,
+                        })
+                        .collect(),
+                    v_max_m_s: *v_max_m_s,
+                    a_max_m_s2: *a_max_m_s2,
+                    max_thrust_fraction: *max_thrust_fraction,
+                    refine_times: *refine_times,
+                },
             };
             Some((m.at_s, cmd))
         })
@@ -218,6 +251,34 @@ pub fn validate_command(cmd: &CommandKind) -> Result<(), String> {
             positive("laps", *laps)?;
             positive("ramp_s", *ramp_s)
         }
+        CommandKind::FlyWaypoints {
+            waypoints,
+            v_max_m_s,
+            a_max_m_s2,
+            max_thrust_fraction,
+            refine_times: _,
+        } => {
+            if waypoints.is_empty() || waypoints.len() > MAX_FLY_WAYPOINTS {
+                return Err(format!(
+                    "fly_waypoints: 1..={MAX_FLY_WAYPOINTS} waypoints, got {}",
+                    waypoints.len()
+                ));
+            }
+            if !waypoints
+                .iter()
+                .all(|w| finite(&w.p_m) && w.yaw_rad.is_none_or(f64::is_finite))
+            {
+                return Err("fly_waypoints: waypoints must be finite".into());
+            }
+            positive("v_max_m_s", *v_max_m_s)?;
+            positive("a_max_m_s2", *a_max_m_s2)?;
+            match max_thrust_fraction {
+                Some(f) if !(*f > 0.0 && *f <= 1.0) => {
+                    Err(format!("max_thrust_fraction must be in (0, 1], got {f}"))
+                }
+                _ => Ok(()),
+            }
+        }
     }
 }
 
@@ -232,7 +293,22 @@ impl Onboard {
             drag_feedforward: scenario.sim.aero,
             ..Se3Gains::default()
         };
-        let controller = Se3Controller::new(&params, gains)?;
+        let mut supervisor = Supervisor::new(
+            &params,
+            SupervisorConfig {
+                se3: gains,
+                ..SupervisorConfig::default()
+            },
+        )?;
+        // a vehicle starting in the air starts with its rotors at hover
+        // speed (as the plant does, see `VehicleEntry::starts_airborne`)
+        // and in recovery; on the ground it is landed, rotors stopped
+        let airborne = entry.starts_airborne();
+        if airborne {
+            supervisor
+                .motor_lag()
+                .reset([params.hover_rotor_speed(); 4]);
+        }
         let estimator = match entry.estimator {
             EstimatorKind::Truth => Estimator::Truth(None),
             EstimatorKind::Mocap => {
@@ -245,11 +321,16 @@ impl Onboard {
             start: Vector3::from(entry.p),
             start_yaw: entry.yaw,
             estimator,
-            controller,
+            supervisor,
+            control_mode: ControlMode::Recover,
             gains,
             queue: mission_commands(scenario, entry),
             reference: Reference::Idle,
-            mode: Mode::Landed,
+            mode: if airborne {
+                Mode::Recover
+            } else {
+                Mode::Landed
+            },
             last_estimate: None,
             p_var: Vector3::zeros(),
             rejected_commands: 0,
@@ -258,6 +339,24 @@ impl Onboard {
 
     pub fn mode(&self) -> Mode {
         self.mode
+    }
+
+    /// The published mode: the supervisor's while it is not tracking the
+    /// reference (`recover`, or `hover` on its way to the reference),
+    /// otherwise the agent's.
+    pub fn mode_str(&self) -> &'static str {
+        match (self.mode, self.control_mode) {
+            (Mode::Landed, _) => Mode::Landed.as_str(),
+            (_, ControlMode::Recover) => ControlMode::Recover.as_str(),
+            (Mode::Hover | Mode::Recover, ControlMode::Hover) => Mode::Hover.as_str(),
+            (_, ControlMode::Hover) => ControlMode::Hover.as_str(),
+            (m, ControlMode::Track) => m.as_str(),
+        }
+    }
+
+    /// The supervisor's mode.
+    pub fn control_mode(&self) -> ControlMode {
+        self.control_mode
     }
 
     pub fn rejected_commands(&self) -> u64 {
@@ -361,7 +460,7 @@ impl Onboard {
                 self.reference =
                     Reference::Trajectory(Trajectory::line(t, p, target, yaw, duration_s));
                 // the rotors are stopped on the ground: restart the motor model from rest
-                self.controller.motor_lag().reset([0.0; 4]);
+                self.supervisor.motor_lag().reset([0.0; 4]);
                 self.mode = Mode::Takeoff;
             }
             CommandKind::Land { duration_s } => {
@@ -427,6 +526,43 @@ impl Onboard {
                 ));
                 self.mode = Mode::Track;
             }
+            CommandKind::FlyWaypoints {
+                waypoints,
+                v_max_m_s,
+                a_max_m_s2,
+                max_thrust_fraction,
+                refine_times,
+            } => {
+                // from the current reference point with its derivatives
+                let start = self
+                    .reference
+                    .eval(t)
+                    .unwrap_or_else(|| FlatOutputs::hold(p0, yaw0));
+                let opts = FlyOptions {
+                    v_max_m_s,
+                    a_max_m_s2,
+                    max_thrust_fraction,
+                    refine_times,
+                };
+                match plan_from_reference(&start, t, &waypoints, &opts, &self.params) {
+                    Ok((plan, check)) => {
+                        tracing::info!(
+                            id = self.id,
+                            segments = plan.trajectory.segments.len(),
+                            duration_s = plan.trajectory.duration(),
+                            snap_cost = plan.cost.snap,
+                            max_rotor_speed_rad_s = check.max_rotor_speed_rad_s,
+                            "fly_waypoints planned"
+                        );
+                        self.reference = Reference::Trajectory(plan.trajectory);
+                        self.mode = Mode::Track;
+                    }
+                    Err(e) => {
+                        self.rejected_commands += 1;
+                        tracing::warn!(id = self.id, error = %e, "fly_waypoints rejected, keeping the current reference");
+                    }
+                }
+            }
         }
     }
 
@@ -464,9 +600,17 @@ impl Onboard {
         self.run_queue(t);
         self.advance_mode(t);
         let reference = self.reference.eval(t);
-        let speeds = match (&self.last_estimate, &reference) {
-            (Some(est), Some(r)) if est.is_finite() => {
-                self.controller.update(est, r, frame.dt).rotor_speeds
+        let speeds = match &self.last_estimate {
+            Some(est) if est.is_finite() && self.mode != Mode::Landed => {
+                let (out, mode) = self.supervisor.update(est, reference.as_ref(), frame.dt);
+                self.control_mode = mode;
+                if self.mode == Mode::Recover && mode == ControlMode::Hover {
+                    // recovered: hold where the supervisor reached hover
+                    let h = self.supervisor.hold_point();
+                    self.reference = Reference::Hold(FlatOutputs::hold(h.p, h.yaw));
+                    self.mode = Mode::Hover;
+                }
+                out.rotor_speeds
             }
             _ => [0.0; 4],
         };
@@ -476,7 +620,7 @@ impl Onboard {
             p_est: p_est.into(),
             p_var: self.p_var.into(),
             p_ref: reference.map(|r| r.p.into()),
-            mode: self.mode.as_str().to_string(),
+            mode: self.mode_str().to_string(),
         };
         let state = est.map(|e| AgentState {
             schema: SCHEMA_VERSION,
@@ -486,7 +630,7 @@ impl Onboard {
             v: e.v.into(),
             q_wxyz: so3::quat_to_wxyz(&e.q),
             w: e.w.into(),
-            mode: self.mode.as_str().to_string(),
+            mode: self.mode_str().to_string(),
             p_var: self.p_var.into(),
             kind: "multirotor".to_string(),
         });

@@ -59,6 +59,10 @@ pub struct SimConfig {
     pub tick_timeout_ms: u64,
     /// Vertical speed above which touching the ground counts as a crash, m/s.
     pub crash_speed_m_s: f64,
+    /// Count every touchdown of an airborne vehicle (not only crashes) as
+    /// a collision in the run summary (e.g. a recovery that must not touch
+    /// the ground).
+    pub ground_contact_is_collision: bool,
 }
 
 impl Default for SimConfig {
@@ -71,6 +75,7 @@ impl Default for SimConfig {
             seed: 1,
             tick_timeout_ms: 1000,
             crash_speed_m_s: 1.0,
+            ground_contact_is_collision: false,
         }
     }
 }
@@ -222,6 +227,46 @@ pub struct VehicleEntry {
     pub yaw: f64,
     #[serde(default)]
     pub estimator: EstimatorKind,
+    /// Initial attitude as a unit quaternion `[w, x, y, z]` (body → world);
+    /// overrides `yaw`. At most one of `q_wxyz` and `rpy_rad`.
+    #[serde(default)]
+    pub q_wxyz: Option<[f64; 4]>,
+    /// Initial attitude as roll, pitch, yaw (Z-Y-X), rad; overrides `yaw`.
+    #[serde(default)]
+    pub rpy_rad: Option<[f64; 3]>,
+    /// Initial body angular velocity, body frame, rad/s.
+    #[serde(default)]
+    pub w_rad_s: [f64; 3],
+}
+
+impl VehicleEntry {
+    /// A vehicle starting above the ground (`p.z > 0`) starts in the air
+    /// with its rotors at hover speed; otherwise it rests on the ground
+    /// with its rotors stopped.
+    pub fn starts_airborne(&self) -> bool {
+        self.p[2] > 0.0
+    }
+
+    /// The initial attitude as `[w, x, y, z]`: `q_wxyz` (normalised), else
+    /// `rpy_rad`, else level at `yaw`.
+    pub fn initial_q_wxyz(&self) -> [f64; 4] {
+        let q = match (
+            self.q_wxyz.and_then(crate::so3::quat_from_wxyz),
+            self.rpy_rad,
+        ) {
+            (Some(q), _) => q,
+            (None, Some([r, p, y])) => crate::so3::from_rpy(r, p, y),
+            (None, None) => crate::so3::from_rpy(0.0, 0.0, self.yaw),
+        };
+        crate::so3::quat_to_wxyz(&q)
+    }
+
+    /// True if the initial attitude is not level or the body rates are not zero.
+    fn starts_rotated(&self) -> bool {
+        let [_, x, y, _] = self.initial_q_wxyz();
+        // world z component of the body z axis: 1 − 2(x² + y²)
+        1.0 - 2.0 * (x * x + y * y) < 1.0 - 1e-12 || self.w_rad_s.iter().any(|w| *w != 0.0)
+    }
 }
 
 /// A block of identical vehicles on a grid (expanded into [`VehicleEntry`]s).
@@ -319,6 +364,20 @@ pub enum MissionAction {
         #[serde(default = "default_capt_lead")]
         lead_s: f64,
     },
+    /// A minimum-snap trajectory from the current reference point through
+    /// `waypoints`, with speed/acceleration (and optionally thrust) bounds.
+    FlyWaypoints {
+        waypoints: Vec<MissionWaypoint>,
+        v_max_m_s: f64,
+        a_max_m_s2: f64,
+        /// Collective-thrust bound as a fraction of the vehicle's maximum.
+        #[serde(default)]
+        max_thrust_fraction: Option<f64>,
+        #[serde(default)]
+        refine_times: bool,
+        #[serde(default)]
+        relative: bool,
+    },
 }
 
 fn default_ramp() -> f64 {
@@ -327,6 +386,17 @@ fn default_ramp() -> f64 {
 
 fn default_capt_lead() -> f64 {
     1.0
+}
+
+/// One waypoint of [`MissionAction::FlyWaypoints`].
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct MissionWaypoint {
+    /// Position, m (offset from the agent's start if the action is `relative`).
+    pub p_m: [f64; 3],
+    /// Yaw, rad; absent leaves the yaw free here.
+    #[serde(default)]
+    pub yaw_rad: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -403,6 +473,9 @@ impl Scenario {
                     ],
                     yaw: 0.0,
                     estimator: g.estimator,
+                    q_wxyz: None,
+                    rpy_rad: None,
+                    w_rad_s: [0.0; 3],
                 });
             }
         }
@@ -463,6 +536,34 @@ impl Scenario {
         for v in &self.vehicles {
             if v.p.iter().any(|x| !x.is_finite()) || v.p[2] < 0.0 {
                 return bad(format!("vehicle {}: p must be finite with z >= 0", v.id));
+            }
+            if v.q_wxyz.is_some() && v.rpy_rad.is_some() {
+                return bad(format!(
+                    "vehicle {}: give q_wxyz or rpy_rad, not both",
+                    v.id
+                ));
+            }
+            if let Some(q) = v.q_wxyz {
+                let n = q.iter().map(|x| x * x).sum::<f64>().sqrt();
+                if !(n.is_finite() && (n - 1.0).abs() < 1e-6) {
+                    return bad(format!(
+                        "vehicle {}: q_wxyz must be a unit quaternion (norm {n})",
+                        v.id
+                    ));
+                }
+            }
+            let finite = |xs: &[f64]| xs.iter().all(|x| x.is_finite());
+            if !(finite(&v.w_rad_s) && v.rpy_rad.is_none_or(|r| finite(&r)) && v.yaw.is_finite()) {
+                return bad(format!(
+                    "vehicle {}: yaw, rpy_rad and w_rad_s must be finite",
+                    v.id
+                ));
+            }
+            if v.starts_rotated() && !v.starts_airborne() {
+                return bad(format!(
+                    "vehicle {}: an initial attitude or body rate needs a start above the ground (p z > 0)",
+                    v.id
+                ));
             }
         }
         for (i, b) in self.world.boxes.iter().enumerate() {

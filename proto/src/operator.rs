@@ -48,4 +48,35 @@ pub enum CommandKind {
         laps: f64,
         ramp_s: f64,
     },
+    /// Fly a minimum-snap trajectory (Mellinger & Kumar 2011) from the
+    /// current reference point through `waypoints` (absolute positions),
+    /// starting with the current reference's velocity, acceleration and
+    /// jerk (at rest when hovering) and ending at rest. Segment times come
+    /// from `v_max_m_s` and `a_max_m_s2`, which (with the optional thrust
+    /// bound) are imposed at the planner's sample points. The agent rejects
+    /// the command and keeps its reference if planning fails or the plan's
+    /// feed-forward rotor speeds exceed the vehicle's limit.
+    FlyWaypoints {
+        waypoints: Vec<CommandWaypoint>,
+        v_max_m_s: f64,
+        a_max_m_s2: f64,
+        /// Collective-thrust bound as a fraction of the vehicle's maximum
+        /// `4 k_eta Ω_max²` (in (0, 1]); `None`: no thrust constraint.
+        #[serde(default)]
+        max_thrust_fraction: Option<f64>,
+        /// Refine the segment times by minimising snap cost + time penalty.
+        #[serde(default)]
+        refine_times: bool,
+    },
+}
+
+/// One waypoint of [`CommandKind::FlyWaypoints`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CommandWaypoint {
+    /// Position, m (world frame).
+    pub p_m: [f64; 3],
+    /// Yaw, rad; `None` leaves it free (continuity only).
+    #[serde(default)]
+    pub yaw_rad: Option<f64>,
 }

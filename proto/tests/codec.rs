@@ -117,6 +117,22 @@ fn commands() -> Vec<AgentCommand> {
             laps: 1.0,
             ramp_s: 1.0,
         },
+        CommandKind::FlyWaypoints {
+            waypoints: vec![
+                CommandWaypoint {
+                    p_m: [1.0, 0.0, 1.0],
+                    yaw_rad: None,
+                },
+                CommandWaypoint {
+                    p_m: [1.0, 1.0, 1.5],
+                    yaw_rad: Some(0.5),
+                },
+            ],
+            v_max_m_s: 2.0,
+            a_max_m_s2: 3.0,
+            max_thrust_fraction: Some(0.8),
+            refine_times: true,
+        },
     ]
     .into_iter()
     .map(|command| AgentCommand {

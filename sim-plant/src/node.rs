@@ -9,10 +9,9 @@
 //! same loop to the wall clock (the deadline is then the tick's wall time).
 
 use crate::lockstep::Barrier;
-use crate::multirotor::MultirotorState;
 use crate::scoring::Scorer;
 use crate::sensors::{FaultsConfig, SensorSuite};
-use crate::world::{Event as WorldEvent, World};
+use crate::world::{initial_state, Event as WorldEvent, World};
 use anyhow::{anyhow, bail, Context, Result};
 use nalgebra::Vector3;
 use std::collections::{BTreeMap, HashMap};
@@ -122,7 +121,7 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
                 other.name()
             ),
         };
-        let state = MultirotorState::at_rest(Vector3::from(entry.p), entry.yaw);
+        let state = initial_state(entry, &params);
         world
             .add(entry.id, params.clone(), state)
             .with_context(|| format!("adding vehicle {}", entry.id))?;
@@ -501,6 +500,12 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
                     WorldEvent::Crash { id, .. } => {
                         collisions += 1;
                         *crashes.entry(id).or_default() += 1;
+                    }
+                    WorldEvent::HardLanding { id, .. } | WorldEvent::Landed { id, .. }
+                        if sim.ground_contact_is_collision =>
+                    {
+                        collisions += 1;
+                        *per_agent_collisions.entry(id).or_default() += 1;
                     }
                     WorldEvent::HardLanding { .. }
                     | WorldEvent::Landed { .. }

@@ -39,7 +39,7 @@
 
 use crate::multirotor::{Disturbance, ModelOptions, Multirotor, MultirotorState};
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
-use swarm_core::scenario::{SimConfig, WorldBox, WorldConfig};
+use swarm_core::scenario::{SimConfig, VehicleEntry, WorldBox, WorldConfig};
 use swarm_core::so3;
 use swarm_core::vehicle::MultirotorParams;
 
@@ -239,6 +239,24 @@ impl Body {
             self.accel = m.acceleration_with(&self.state, &self.disturbance);
         }
     }
+}
+
+/// The initial state of a scenario vehicle: on the ground (`p.z = 0`) at
+/// rest, level, rotors stopped; above it at rest with the entry's attitude
+/// (`q_wxyz` / `rpy_rad` / `yaw`) and body rates `w_rad_s`, rotors at hover
+/// speed ([`VehicleEntry::starts_airborne`]), so [`World::add`] does not
+/// put it on the ground.
+pub fn initial_state(entry: &VehicleEntry, params: &MultirotorParams) -> MultirotorState {
+    let p = Vector3::from(entry.p);
+    if !entry.starts_airborne() {
+        return MultirotorState::at_rest(p, entry.yaw);
+    }
+    let mut s = MultirotorState::hovering(params, p, entry.yaw);
+    if let Some(q) = so3::quat_from_wxyz(entry.initial_q_wxyz()) {
+        s.q = q;
+    }
+    s.w = Vector3::from(entry.w_rad_s);
+    s
 }
 
 /// Running statistics of the world.
@@ -565,6 +583,40 @@ mod tests {
 
     fn world(boxes: Vec<WorldBox>) -> World {
         World::new(WorldOptions::default(), &WorldConfig { boxes })
+    }
+
+    #[test]
+    fn an_airborne_scenario_start_keeps_its_attitude_and_rates() {
+        let cf = vehicle("crazyflie");
+        let text = r#"
+name = "t"
+duration_s = 1.0
+[[vehicles]]
+id = 0
+vehicle = "crazyflie"
+p = [0.0, 0.0, 2.0]
+rpy_rad = [2.9670597283903604, 0.0, 0.0]
+w_rad_s = [1.0, -2.0, 0.5]
+[[vehicles]]
+id = 1
+vehicle = "crazyflie"
+p = [1.0, 0.0, 0.0]
+yaw = 0.3
+"#;
+        let sc = swarm_core::scenario::Scenario::from_toml(text, std::path::Path::new("t.toml"))
+            .unwrap();
+        let air = initial_state(sc.vehicle(0).unwrap(), &cf);
+        let (roll, pitch, _) = so3::euler_rpy(&air.q);
+        assert!((roll - 170f64.to_radians()).abs() < 1e-12 && pitch.abs() < 1e-12);
+        assert_eq!(air.w, Vector3::new(1.0, -2.0, 0.5));
+        assert_eq!(air.rotor_speeds, [cf.hover_rotor_speed(); 4]);
+        let ground = initial_state(sc.vehicle(1).unwrap(), &cf);
+        assert_eq!(ground.rotor_speeds, [0.0; 4]);
+        assert!((so3::yaw_of(&ground.q) - 0.3).abs() < 1e-12);
+        let mut w = World::new(WorldOptions::default(), &WorldConfig::default());
+        w.add(0, cf.clone(), air).unwrap();
+        w.add(1, cf, ground).unwrap();
+        assert!(!w.body(0).unwrap().landed && w.body(1).unwrap().landed);
     }
 
     #[test]

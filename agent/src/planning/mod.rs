@@ -8,11 +8,14 @@
 //! * [`plan`] / [`PlanRequest`] / [`PlanResult`] — the request/response
 //!   API (serde; usable from an agent command or a CLI).
 //! * [`sample_trajectory`] — samples `(t, p, v, a, thrust)` for plotting.
+//! * [`fly`] — the agent's "fly through these waypoints" plan (from the
+//!   current reference state) and the per-rotor check of a plan.
 //!
 //! Everything here is pure: no I/O, no clocks, no Zenoh.
 
 mod basis;
 pub mod error;
+pub mod fly;
 pub mod min_snap;
 pub mod request;
 pub mod sample;
@@ -22,6 +25,7 @@ pub mod time_allocation;
 mod tests;
 
 pub use error::{ConstraintFamily, PlanError};
+pub use fly::{plan_from_reference, rotor_check, FlyError, FlyOptions, RotorCheck};
 pub use min_snap::{
     BoundaryConditions, BoxBounds, Cost, EndpointState, LimitNorm, SolveMethod, SolverChoice,
     SolverStats, ThrustLimit,
