@@ -5,6 +5,7 @@ mod binaries;
 mod capt_dispatch;
 mod children;
 mod launcher;
+mod plan;
 mod plot;
 mod query;
 mod summary;
@@ -90,6 +91,9 @@ enum Cmd {
         #[command(subcommand)]
         what: QueryCmd,
     },
+    /// Plan a minimum-snap trajectory through waypoints and print it as JSON
+    /// (optionally plotting position, velocity and thrust into a PNG).
+    Plan(plan::PlanArgs),
     /// Run a scenario file (a path, or a name in deploy/scenarios/).
     Up {
         #[arg(long)]
@@ -241,6 +245,14 @@ async fn run_and_report(scenario: PathBuf, agents: Option<usize>, run: RunArgs) 
 fn main() {
     swarm_net::init_logging();
     let cli = Cli::parse();
+    if let Cmd::Plan(args) = &cli.command {
+        // pure computation: no runtime, no network
+        if let Err(e) = plan::main(args) {
+            eprintln!("error: {e:#}");
+            std::process::exit(1);
+        }
+        return;
+    }
     let rt = match tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
@@ -338,6 +350,7 @@ fn main() {
                 agents,
                 run,
             } => run_and_report(resolve_scenario(&scenario)?, agents, run).await,
+            Cmd::Plan(_) => unreachable!("handled before the runtime starts"),
         }
     });
     match result {

@@ -277,3 +277,37 @@ pub fn processes_mentioning(needle: &str) -> Vec<(u32, String)> {
     }
     out
 }
+
+/// Run `swarm ARGS` (no network) and return its output, e.g. `swarm plan …`.
+pub fn swarm_cli(args: &[&str]) -> Result<Output> {
+    Command::new(bin("swarm"))
+        .args(args)
+        .output()
+        .context("running swarm")
+}
+
+/// Value and derivatives `0..=order` of `Σ c_k τ^k` at `τ` (the monomial
+/// segments of `swarm_proto::trajectory::Segment`, read from JSON).
+pub fn poly_derivs(c: &[f64], tau: f64, order: usize) -> Vec<f64> {
+    (0..=order)
+        .map(|d| {
+            let mut acc = 0.0;
+            for k in (d..c.len()).rev() {
+                let falling: f64 = (0..d).map(|m| (k - m) as f64).product();
+                acc = acc * tau + c[k] * falling;
+            }
+            acc
+        })
+        .collect()
+}
+
+impl Telemetry {
+    /// Lowest true altitude of an agent over the rows passing `filter`, m.
+    pub fn min_z(&self, id: u32, filter: impl Fn(&Row) -> bool) -> f64 {
+        self.rows
+            .iter()
+            .filter(|r| r.id == id && filter(r))
+            .map(|r| r.p[2])
+            .fold(f64::INFINITY, f64::min)
+    }
+}

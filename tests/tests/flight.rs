@@ -1,0 +1,58 @@
+//! End-to-end flights of issue 4 (real processes over a private Zenoh
+//! router): the minimum-snap scenario and the recovery scenario.
+
+use swarm_tests::*;
+
+fn f(v: &serde_json::Value) -> f64 {
+    v.as_f64().unwrap_or(f64::NAN)
+}
+
+/// Start of the `fly_waypoints` step in `deploy/scenarios/minsnap.toml`, s.
+const MINSNAP_FLY_AT_S: f64 = 3.0;
+
+#[test]
+fn minsnap_on_the_default_estimator_tracks_within_1_cm() {
+    let run = swarm_up(&shipped("minsnap"), "minsnap", &["--no-coordinator"]).unwrap();
+    let tel = run.telemetry().unwrap();
+    let (rms, n) = tel.tracking_rms(|r| r.t >= MINSNAP_FLY_AT_S && r.mode == "track");
+    // the agent stays in `track` for the whole plan (it is not refused and
+    // the supervisor does not fall back to hover)
+    let t_track = tel.first_time_in(0, "track").unwrap_or(f64::NAN);
+    let back_in_hover = tel
+        .rows
+        .iter()
+        .find(|r| r.t > MINSNAP_FLY_AT_S + 0.5 && r.mode != "track")
+        .map(|r| r.t)
+        .unwrap_or(f64::NAN);
+    eprintln!(
+        "minsnap, default estimator, aero off: tracking RMS {:.2} mm over {n} rows ({t_track:.2} s to {back_in_hover:.2} s), est RMSE {:.2} mm",
+        rms * 1e3,
+        f(&run.summary["est_rmse_m"]) * 1e3
+    );
+    assert!(n > 100, "{n} rows in track");
+    assert!(back_in_hover - MINSNAP_FLY_AT_S > 5.0, "the plan was flown");
+    assert!(rms <= 0.01, "minsnap RMS {rms:.4} m");
+    assert_eq!(run.summary["collisions"], 0);
+    assert_eq!(run.report["agents"][0]["final_mode"], "landed");
+}
+
+#[test]
+fn recovery_from_a_170_degree_roll_reaches_hover_without_ground_contact() {
+    let run = swarm_up(&shipped("recovery"), "recovery", &["--no-coordinator"]).unwrap();
+    let tel = run.telemetry().unwrap();
+    let first = tel.rows.iter().find(|r| r.mode != "missed").expect("rows");
+    assert_eq!(first.mode, "recover", "starts in recovery, not landed");
+    let t_hover = tel.first_time_in(0, "hover").expect("reaches hover");
+    let min_z = tel.min_z(0, |_| true);
+    let z0 = 2.0;
+    eprintln!(
+        "recovery (170° roll at {z0} m, at rest, default estimator, aero on): hover at {t_hover:.2} s, altitude lost {:.3} m (min z {min_z:.3} m), collisions {}",
+        z0 - min_z,
+        run.summary["collisions"]
+    );
+    assert!(min_z > 0.0, "touched the ground");
+    // ground contact counts as a collision in this scenario
+    assert_eq!(run.summary["collisions"], 0);
+    assert_eq!(run.report["agents"][0]["final_mode"], "hover");
+    assert!(t_hover < 3.0, "hover at {t_hover} s");
+}
