@@ -339,27 +339,27 @@ mod tests {
     }
 
     #[test]
-    fn an_aggressive_plan_is_refused_by_the_rotor_check() {
-        // 8 m/s² in 10 cm hops: the collective thrust alone (m‖a + g‖ ≈
-        // 0.38 N < 0.75 N) is fine, but the body moments for the fast
-        // attitude changes need more than one rotor can give.
+    fn a_fast_yaw_spin_up_exceeds_the_rotor_limit() {
+        // hover at 1 m with ψ = 500 τ² (ψ̈ = 1000 rad/s²): M_z = I_zz ψ̈ =
+        // 2.89e-2 N·m needs ±M_z / (4 k_m/k_η) = ±0.213 N per rotor on top of
+        // the hover share m g / 4 = 0.074 N, beyond k_η Ω_max² = 0.144 N
         let p = vehicle("crazyflie");
-        let start = FlatOutputs::hold(Vector3::new(0.0, 0.0, 1.0), 0.0);
-        let opts = FlyOptions {
-            v_max_m_s: 3.0,
-            a_max_m_s2: 12.0,
-            max_thrust_fraction: None,
-            refine_times: false,
+        let tr = Trajectory {
+            t0_s: 0.0,
+            segments: vec![swarm_proto::trajectory::Segment {
+                duration_s: 0.1,
+                x: vec![0.0],
+                y: vec![0.0],
+                z: vec![1.0],
+                yaw: vec![0.0, 0.0, 500.0],
+            }],
         };
-        let wps = [
-            wp([0.1, 0.0, 1.0]),
-            wp([0.0, 0.1, 1.0]),
-            wp([-0.1, 0.0, 1.0]),
-            wp([0.0, 0.0, 1.0]),
-        ];
-        match plan_from_reference(&start, 0.0, &wps, &opts, &p) {
-            Err(FlyError::RotorLimit { max_n, limit_n, .. }) => assert!(max_n > limit_n),
-            other => panic!("expected a rotor-limit refusal, got {other:?}"),
-        }
+        let c = rotor_check(&tr, &p, 0.01).unwrap();
+        let spread =
+            p.inertia_kg_m2[2] * 1000.0 / (4.0 * p.k_m_nm_per_rad_s2 / p.k_eta_n_per_rad_s2);
+        let hover = p.mass_kg * swarm_core::G / 4.0;
+        assert!((c.max_rotor_thrust_n - (hover + spread)).abs() < 1e-6 * spread);
+        assert!(c.max_rotor_thrust_n > c.rotor_thrust_limit_n && c.min_rotor_thrust_n < 0.0);
+        assert!(!c.within_limits());
     }
 }
