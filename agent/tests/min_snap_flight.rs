@@ -174,7 +174,12 @@ fn fly_on_truth(sc: &Scenario) -> Vec<Tick> {
             mode: out.telemetry.mode.clone(),
             z: s.p.z,
         });
-        let ActuatorCommand::Rotors { speeds_rad_s } = out.command;
+        let ActuatorCommand::Rotors { speeds_rad_s } = out.command else {
+            panic!(
+                "a multirotor onboard sent a non-rotor command: {:?}",
+                out.command
+            );
+        };
         world.set_command(entry.id, speeds_rad_s).unwrap();
         for _ in 0..steps {
             world.step(dt_phys);

@@ -175,20 +175,61 @@ pub async fn query(
     }
 }
 
-/// Plan with the live airborne agents and send each its trajectory.
+/// Run `plan` on the set of live agents until the set is the same before
+/// and after planning (at most [`MAX_PLANS`] times): a robot that joins or
+/// leaves while the coordinator solves makes the plan stale, so it is redone
+/// with the new set. Returns the plan, the set it was made for and the
+/// number of re-plans.
+pub async fn plan_for_stable_set<T, L, LF, P, PF>(
+    mut live: L,
+    mut plan: P,
+) -> Result<(T, BTreeSet<AgentId>, usize)>
+where
+    L: FnMut() -> LF,
+    LF: std::future::Future<Output = Result<BTreeSet<AgentId>>>,
+    P: FnMut(BTreeSet<AgentId>) -> PF,
+    PF: std::future::Future<Output = Result<T>>,
+{
+    let mut replans = 0;
+    loop {
+        let before = live().await?;
+        let planned = plan(before.clone()).await?;
+        let after = live().await?;
+        if after == before {
+            return Ok((planned, before, replans));
+        }
+        replans += 1;
+        if replans >= MAX_PLANS {
+            bail!("the set of live agents changed during each of {MAX_PLANS} plans");
+        }
+        tracing::info!(
+            before = before.len(),
+            after = after.len(),
+            "agents joined or left: re-planning"
+        );
+    }
+}
+
+/// A plan made for one set of live agents.
+struct Planned {
+    flying: Vec<(AgentId, AgentState)>,
+    reply: CaptReply,
+    query_wall_s: f64,
+}
+
+/// Plan with the live agents in `hover` or `track` and send each its trajectory.
 pub async fn dispatch(
     session: &Session,
     keys: &Keys,
     cache: &StateCache,
     req: &DispatchRequest,
 ) -> Result<Dispatched> {
-    let mut replans = 0;
-    loop {
-        let live = live_agents(session, keys).await?;
+    let plan = |live: BTreeSet<AgentId>| async move {
         let states = cache.states_of(&live, req.state_timeout).await?;
-        let flying: Vec<(&AgentId, &AgentState)> = states
+        let flying: Vec<(AgentId, AgentState)> = states
             .iter()
             .filter(|(_, s)| s.kind == "multirotor" && matches!(s.mode.as_str(), "hover" | "track"))
+            .map(|(i, s)| (*i, s.clone()))
             .collect();
         if flying.is_empty() {
             bail!(
@@ -201,10 +242,8 @@ pub async fn dispatch(
                     .join(", ")
             );
         }
-        let ids: Vec<AgentId> = flying.iter().map(|(i, _)| **i).collect();
-        let starts: Vec<[f64; 3]> = flying.iter().map(|(_, s)| s.p).collect();
         let creq = CaptRequest {
-            starts: starts.iter().map(|p| p.to_vec()).collect(),
+            starts: flying.iter().map(|(_, s)| s.p.to_vec()).collect(),
             goals: req.goals.iter().map(|p| p.to_vec()).collect(),
             radius: req.radius_m,
             v_max: req.v_max_m_s,
@@ -212,68 +251,68 @@ pub async fn dispatch(
         let t_q = Instant::now();
         let reply = query(session, keys, &creq, req.query_timeout).await?;
         let query_wall_s = t_q.elapsed().as_secs_f64();
-        if reply.assignment.len() != ids.len()
+        if reply.assignment.len() != flying.len()
             || reply.assignment.iter().any(|&j| j >= req.goals.len())
         {
             bail!("the coordinator's assignment does not match the request");
         }
-        let now = live_agents(session, keys).await?;
-        if now != live {
-            replans += 1;
-            if replans >= MAX_PLANS {
-                bail!("the set of live agents changed during each of {MAX_PLANS} plans");
-            }
-            tracing::info!(
-                before = live.len(),
-                after = now.len(),
-                "agents joined or left: re-planning"
-            );
-            continue;
-        }
-        let t_newest = flying
-            .iter()
-            .map(|(_, s)| s.t)
-            .fold(f64::NEG_INFINITY, f64::max);
-        let t0_s = t_newest + req.lead_s;
-        let goals: Vec<[f64; 3]> = reply.assignment.iter().map(|&j| req.goals[j]).collect();
-        for (k, (id, st)) in flying.iter().enumerate() {
-            let yaw = so3::quat_from_wxyz(st.q_wxyz)
-                .map(|q| so3::yaw_of(&q))
-                .unwrap_or(0.0);
-            let traj = Trajectory::line(
-                t0_s,
-                Vector3::from(starts[k]),
-                Vector3::from(goals[k]),
-                yaw,
-                reply.duration_s,
-            );
-            let cmd = AgentCommand {
-                schema: SCHEMA_VERSION,
-                at_t: Some(t0_s),
-                command: CommandKind::FollowTrajectory { trajectory: traj },
-            };
-            session
-                .put(keys.agent_command(**id), encode(&cmd)?)
-                .await
-                .map_err(|e| anyhow!("sending agent {id} its trajectory: {e}"))?;
-        }
-        return Ok(Dispatched {
-            t0_s,
-            duration_s: reply.duration_s,
-            radius_m: req.radius_m,
-            cost_m2: reply.cost,
-            min_separation_m: reply.min_separation_m,
-            safe: reply.safe,
-            certified: reply.certified,
-            ids,
-            starts,
-            goals,
-            assignment: reply.assignment,
-            replans,
+        Ok(Planned {
+            flying,
+            reply,
             query_wall_s,
-            solve_s: reply.solve_time_s,
-        });
+        })
+    };
+    let (planned, _, replans) = plan_for_stable_set(|| live_agents(session, keys), plan).await?;
+    let Planned {
+        flying,
+        reply,
+        query_wall_s,
+    } = planned;
+    let t_newest = flying
+        .iter()
+        .map(|(_, s)| s.t)
+        .fold(f64::NEG_INFINITY, f64::max);
+    let t0_s = t_newest + req.lead_s;
+    let ids: Vec<AgentId> = flying.iter().map(|(i, _)| *i).collect();
+    let starts: Vec<[f64; 3]> = flying.iter().map(|(_, s)| s.p).collect();
+    let goals: Vec<[f64; 3]> = reply.assignment.iter().map(|&j| req.goals[j]).collect();
+    for (k, (id, st)) in flying.iter().enumerate() {
+        let yaw = so3::quat_from_wxyz(st.q_wxyz)
+            .map(|q| so3::yaw_of(&q))
+            .unwrap_or(0.0);
+        let traj = Trajectory::line(
+            t0_s,
+            Vector3::from(starts[k]),
+            Vector3::from(goals[k]),
+            yaw,
+            reply.duration_s,
+        );
+        let cmd = AgentCommand {
+            schema: SCHEMA_VERSION,
+            at_t: Some(t0_s),
+            command: CommandKind::FollowTrajectory { trajectory: traj },
+        };
+        session
+            .put(keys.agent_command(*id), encode(&cmd)?)
+            .await
+            .map_err(|e| anyhow!("sending agent {id} its trajectory: {e}"))?;
     }
+    Ok(Dispatched {
+        t0_s,
+        duration_s: reply.duration_s,
+        radius_m: req.radius_m,
+        cost_m2: reply.cost,
+        min_separation_m: reply.min_separation_m,
+        safe: reply.safe,
+        certified: reply.certified,
+        ids,
+        starts,
+        goals,
+        assignment: reply.assignment,
+        replans,
+        query_wall_s,
+        solve_s: reply.solve_time_s,
+    })
 }
 
 /// Goals from a file: JSON `[[x,y,z], ...]` or `{ "goals": [[x,y,z], ...] }`,
@@ -316,6 +355,64 @@ pub fn read_goals(path: &std::path::Path) -> Result<Vec<[f64; 3]>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::cell::RefCell;
+
+    fn set(ids: &[AgentId]) -> BTreeSet<AgentId> {
+        ids.iter().copied().collect()
+    }
+
+    /// A robot leaves while the first plan is being made: the plan is
+    /// redone for the robots that are left, and that plan is the one used.
+    #[test]
+    fn a_robot_leaving_during_planning_forces_a_replan() {
+        // liveliness answers: before plan 1, after plan 1 (agent 2 gone),
+        // before plan 2, after plan 2
+        let answers = RefCell::new(vec![
+            set(&[0, 1, 2]),
+            set(&[0, 1]),
+            set(&[0, 1]),
+            set(&[0, 1]),
+        ]);
+        let plans = RefCell::new(Vec::new());
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .build()
+            .unwrap();
+        let (planned, for_set, replans) = rt
+            .block_on(plan_for_stable_set(
+                || {
+                    let next = answers.borrow_mut().remove(0);
+                    async move { Ok(next) }
+                },
+                |live: BTreeSet<AgentId>| {
+                    plans.borrow_mut().push(live.clone());
+                    async move { Ok(live.len()) }
+                },
+            ))
+            .unwrap();
+        assert_eq!(replans, 1);
+        assert_eq!(for_set, set(&[0, 1]));
+        assert_eq!(planned, 2, "the plan used is the one for two robots");
+        assert_eq!(*plans.borrow(), vec![set(&[0, 1, 2]), set(&[0, 1])]);
+    }
+
+    /// A swarm that never settles gives up with a clear error.
+    #[test]
+    fn a_set_that_keeps_changing_is_an_error() {
+        let n = RefCell::new(0u32);
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .build()
+            .unwrap();
+        let r = rt.block_on(plan_for_stable_set(
+            || {
+                *n.borrow_mut() += 1;
+                let k = *n.borrow();
+                async move { Ok(set(&[k])) }
+            },
+            |_live| async { Ok(()) },
+        ));
+        let e = format!("{:#}", r.unwrap_err());
+        assert!(e.contains("changed during each"), "{e}");
+    }
 
     #[test]
     fn goal_files_in_every_format() {

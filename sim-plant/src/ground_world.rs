@@ -504,6 +504,9 @@ mod tests {
             p,
             yaw,
             estimator: EstimatorKind::default(),
+            q_wxyz: None,
+            rpy_rad: None,
+            w_rad_s: [0.0; 3],
         }
     }
 
