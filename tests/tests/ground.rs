@@ -163,3 +163,36 @@ fn ground_lockstep_runs_are_reproducible() {
     assert!(ta.lines().count() > 100);
     assert_eq!(ta, tb, "same seed, same lockstep run: identical telemetry");
 }
+
+/// The full 100 s match of `deploy/scenarios/eurobot.toml` against the
+/// scripted opponent: most of the five targets scored, no contact (walls
+/// outside the base, obstacles, the opponent), back in base at the end.
+#[test]
+fn full_eurobot_match_scores_most_targets_and_ends_in_base() {
+    let run = swarm_up(
+        &shipped("eurobot"),
+        "eurofull",
+        &["--no-coordinator", "--no-plot"],
+    )
+    .unwrap();
+    let s = &run.summary;
+    eprintln!("eurobot 100 s: {s}");
+    all_exit_zero(s);
+    assert!((f(&s["sim_time_s"]) - 100.0).abs() < 1e-6, "{s}");
+    assert!(
+        s["score"].as_u64().unwrap_or(0) >= 4,
+        "scored {}: {s}",
+        s["score"]
+    );
+    assert_eq!(s["collisions"], 0, "contacts: {s}");
+    let a = &run.report["agents"][0];
+    assert_eq!(a["final_mode"], "end", "{a}");
+    assert!(in_base(&a["final_p"], [0.0, 0.0]), "not back in base: {a}");
+    let tel = run.telemetry().unwrap();
+    let tol = est_tolerance_m(&tel, 0);
+    assert!(
+        f(&s["est_rmse_m"]) <= tol,
+        "est RMSE {} > {tol}",
+        s["est_rmse_m"]
+    );
+}
