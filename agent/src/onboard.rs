@@ -475,20 +475,23 @@ impl Onboard {
         match (health, self.mode) {
             (Health::Land, Mode::Land) => {}
             (Health::Land, _) => {
-                let (p, yaw) = self.here();
-                let target = Vector3::new(p.x, p.y, -LAND_TARGET_BELOW_GROUND_M);
-                let duration =
-                    ((p.z + LAND_TARGET_BELOW_GROUND_M) / HEALTH_LAND_SPEED_M_S).max(1.0);
+                // the ordinary landing, from the current reference point,
+                // at a descent speed of HEALTH_LAND_SPEED_M_S
+                let z = self.anchor(t).0.z;
+                let duration = ((z + LAND_TARGET_BELOW_GROUND_M) / HEALTH_LAND_SPEED_M_S).max(1.0);
                 tracing::warn!(
                     id = self.id,
                     t,
                     sigma_m = self.p_var.max().sqrt(),
                     "position too uncertain: landing"
                 );
-                self.reference =
-                    Reference::Trajectory(Trajectory::line(t, p, target, yaw, duration));
-                self.mode = Mode::Land;
                 self.queue.clear();
+                self.apply(
+                    CommandKind::Land {
+                        duration_s: duration,
+                    },
+                    t,
+                );
             }
             (Health::HoldPosition, Mode::Takeoff | Mode::Hover | Mode::Track) => {
                 let (p, yaw) = self.here();

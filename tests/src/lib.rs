@@ -60,6 +60,20 @@ pub fn bin(name: &str) -> PathBuf {
     build().join(name)
 }
 
+/// The fields CONTRACT.md requires in every run summary.
+pub const CONTRACT_SUMMARY_FIELDS: [&str; 10] = [
+    "scenario",
+    "agents",
+    "sim_time_s",
+    "wall_time_s",
+    "realtime_factor",
+    "collisions",
+    "min_separation_m",
+    "est_rmse_m",
+    "track_rmse_m",
+    "missed_ticks",
+];
+
 /// A free TCP port on loopback (bound then released).
 pub fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")

@@ -28,18 +28,7 @@ fn four_agents_take_off_fly_the_figure_and_land() {
         assert_eq!(code, 0, "{name} exited {code}");
     }
     // the CONTRACT fields are all there
-    for k in [
-        "scenario",
-        "agents",
-        "sim_time_s",
-        "wall_time_s",
-        "realtime_factor",
-        "collisions",
-        "min_separation_m",
-        "est_rmse_m",
-        "track_rmse_m",
-        "missed_ticks",
-    ] {
+    for k in CONTRACT_SUMMARY_FIELDS {
         assert!(s.get(k).is_some(), "summary lacks {k}: {s}");
     }
     // figure eight at 0.5 m/s peak on mocap, aero on: centimetre tracking

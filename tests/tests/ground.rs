@@ -58,19 +58,7 @@ fn eurobot_match_scores_without_contact_and_ends_in_base() {
     let s = &run.summary;
     eprintln!("eurobot 32 s: {s}");
     all_exit_zero(s);
-    for k in [
-        "scenario",
-        "agents",
-        "sim_time_s",
-        "wall_time_s",
-        "realtime_factor",
-        "collisions",
-        "min_separation_m",
-        "est_rmse_m",
-        "track_rmse_m",
-        "missed_ticks",
-        "score",
-    ] {
+    for k in CONTRACT_SUMMARY_FIELDS.iter().chain(&["score"]) {
         assert!(s.get(k).is_some(), "summary lacks {k}: {s}");
     }
     assert!((f(&s["sim_time_s"]) - 32.0).abs() < 1e-6, "{s}");
