@@ -10,6 +10,7 @@
 pub mod control;
 pub mod estimation;
 pub mod formation;
+pub mod formation_mission;
 pub mod ground;
 #[cfg(feature = "runtime")]
 pub mod node;

@@ -13,7 +13,9 @@ use std::time::Duration;
 use swarm_core::scenario::Scenario;
 use swarm_core::vehicle::{default_vehicle_dir, VehicleSpec};
 use swarm_net::NetArgs;
+use swarm_proto::agent_to_agent::NeighbourState;
 use swarm_proto::agent_to_plant::{Actuators, AgentToPlant, Join};
+use swarm_proto::keys::{CellDims, CellIndex};
 use swarm_proto::operator::AgentCommand;
 use swarm_proto::plant_to_agent::SensorFrame;
 use swarm_proto::{encode, DecodeStats, SCHEMA_VERSION};
@@ -44,6 +46,29 @@ pub struct AgentArgs {
     /// Folder of vehicle files.
     #[arg(long)]
     pub vehicles: Option<PathBuf>,
+    /// Which formation neighbour keys to subscribe to: `local` (the cells
+    /// around the robot, the design) or `all` (every cell: the all-to-all
+    /// baseline of the traffic benchmark).
+    #[arg(long, value_enum, default_value_t = NeighbourKeys::Local)]
+    pub neighbour_keys: NeighbourKeys,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum NeighbourKeys {
+    Local,
+    All,
+}
+
+/// Neighbour messages buffered between ticks (oldest dropped first).
+const NEIGHBOUR_BUFFER: usize = 512;
+
+/// What the neighbour subscribers fill and the tick drains.
+#[derive(Default)]
+struct NeighbourInbox {
+    msgs: std::collections::VecDeque<NeighbourState>,
+    received: u64,
+    dropped: u64,
+    malformed: u64,
 }
 
 enum Input {
@@ -51,6 +76,8 @@ enum Input {
     PlantAlive(bool),
     /// The first sensor frame was answered (stop sending `join`).
     Joined,
+    /// The robot is now in this cell: subscribe to the cells around it.
+    Cell(CellIndex),
     Fatal(String),
 }
 
@@ -61,6 +88,21 @@ struct Tick {
     joined: bool,
     next_state_t: f64,
     ticks: u64,
+    /// The cell the neighbour subscriptions were last requested for.
+    cell: Option<CellIndex>,
+    /// Simulation times of the first and last formation message sent, s.
+    formation_span: Option<(f64, f64)>,
+}
+
+/// CPU time (user + system) of this process so far, s (Linux
+/// `/proc/self/stat`, clock ticks of 1/100 s); `None` elsewhere.
+fn cpu_time_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // fields after the parenthesised command name; utime, stime are 14, 15
+    let rest = stat.rsplit_once(')')?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
 }
 
 pub async fn run(args: AgentArgs) -> Result<()> {
@@ -143,7 +185,14 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         joined: false,
         next_state_t: f64::NEG_INFINITY,
         ticks: 0,
+        cell: None,
+        formation_span: None,
     }));
+    let inbox = std::sync::Arc::new(std::sync::Mutex::new(NeighbourInbox::default()));
+    let cell_m = tick
+        .lock()
+        .map(|g| g.onboard.formation().config().sensing_range_m)
+        .map_err(|_| anyhow!("tick state poisoned"))?;
     let (t1, tick1, act1, st1, key1, id) = (
         tx.clone(),
         tick.clone(),
@@ -152,6 +201,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         sensors_key.clone(),
         args.id,
     );
+    let (inbox1, session1, keys1) = (inbox.clone(), session.clone(), keys.clone());
     let _sensors = session
         .declare_subscriber(&sensors_key)
         .callback(move |s| {
@@ -166,7 +216,34 @@ pub async fn run(args: AgentArgs) -> Result<()> {
                 return;
             }
             g.ticks += 1;
+            let fresh: Vec<NeighbourState> = match inbox1.lock() {
+                Ok(mut b) => b.msgs.drain(..).collect(),
+                Err(_) => Vec::new(),
+            };
+            if !fresh.is_empty() {
+                g.onboard.formation_mut().receive(fresh);
+            }
             let out = g.onboard.step(&frame);
+            // the anonymous formation message, on the own cell's key, before
+            // the actuators (same express path: neighbours get it before the
+            // plant can start the next tick)
+            if let Some(nb) = &out.neighbour {
+                let first = g.formation_span.map_or(frame.t, |s| s.0);
+                g.formation_span = Some((first, frame.t));
+                if let Some(c) = CellIndex::of(nb.p, cell_m) {
+                    if let Ok(b) = encode(nb) {
+                        let _ = session1
+                            .put(keys1.cell_state(c), b)
+                            .express(true)
+                            .congestion_control(CongestionControl::Block)
+                            .wait();
+                    }
+                    if g.cell != Some(c) {
+                        g.cell = Some(c);
+                        let _ = t1.send(Input::Cell(c));
+                    }
+                }
+            }
             let msg = AgentToPlant::Actuators(Actuators {
                 schema: SCHEMA_VERSION,
                 id,
@@ -196,6 +273,39 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         })
         .await
         .map_err(|e| anyhow!("subscribing {sensors_key}: {e}"))?;
+    // Neighbour subscriptions: the callback only decodes and buffers; the
+    // tick judges freshness by the messages' time stamps.
+    let neighbour_cb = {
+        let inbox = inbox.clone();
+        move |s: zenoh::sample::Sample| {
+            let msg = swarm_proto::decode::<NeighbourState>(&s.payload().to_bytes());
+            let Ok(mut b) = inbox.lock() else { return };
+            b.received += 1;
+            match msg {
+                Ok(m) => {
+                    if b.msgs.len() >= NEIGHBOUR_BUFFER {
+                        b.msgs.pop_front();
+                        b.dropped += 1;
+                    }
+                    b.msgs.push_back(m);
+                }
+                Err(_) => b.malformed += 1,
+            }
+        }
+    };
+    let mut neighbour_subs = Vec::new();
+    let mut neighbour_cell: Option<CellIndex> = None;
+    if args.neighbour_keys == NeighbourKeys::All {
+        let key = keys.cell_state_all();
+        neighbour_subs.push(
+            session
+                .declare_subscriber(&key)
+                .callback(neighbour_cb.clone())
+                .await
+                .map_err(|e| anyhow!("subscribing {key}: {e}"))?,
+        );
+        tracing::info!(key, "neighbour keys: all-to-all");
+    }
     let _token = session
         .liveliness()
         .declare_token(keys.agent_alive(args.id))
@@ -226,6 +336,25 @@ pub async fn run(args: AgentArgs) -> Result<()> {
                 let Some(input) = input else { break };
                 match input {
                     Input::Joined => joined = true,
+                    Input::Cell(c) => {
+                        if args.neighbour_keys == NeighbourKeys::Local && neighbour_cell != Some(c) {
+                            let mut subs = Vec::with_capacity(27);
+                            for n in c.around(CellDims::Spatial) {
+                                let key = keys.cell_state(n);
+                                subs.push(
+                                    session
+                                        .declare_subscriber(&key)
+                                        .callback(neighbour_cb.clone())
+                                        .await
+                                        .map_err(|e| anyhow!("subscribing {key}: {e}"))?,
+                                );
+                            }
+                            // the new set is up before the old one goes: no gap
+                            neighbour_subs = subs;
+                            tracing::debug!(?c, "neighbour cells re-subscribed");
+                            neighbour_cell = Some(c);
+                        }
+                    }
                     Input::Fatal(e) => { failure = Some(e); break; }
                     Input::Command(key, bytes) => {
                         let Ok(mut g) = tick.lock() else { break };
@@ -249,6 +378,20 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         }
     }
     drop(_sensors);
+    drop(neighbour_subs);
+    if let Ok(b) = inbox.lock() {
+        let span = tick.lock().ok().and_then(|g| g.formation_span);
+        let formation_s = span.map_or(0.0, |(a, z)| z - a);
+        // machine-read by `swarm bench formation`
+        tracing::info!(
+            received = b.received,
+            dropped = b.dropped,
+            malformed = b.malformed,
+            formation_s,
+            cpu_s = cpu_time_s().unwrap_or(f64::NAN),
+            "neighbour traffic"
+        );
+    }
     if let Ok(g) = tick.lock() {
         if g.stats.total() > 0 {
             tracing::warn!(dropped = g.stats.total(), "malformed messages dropped");

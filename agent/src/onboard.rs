@@ -8,14 +8,19 @@
 
 use crate::control::{ControlError, Se3Controller, Se3Gains, VehicleState};
 use crate::estimation::mocap::MocapEstimator;
+use crate::formation::FormationConfig;
+use crate::formation_mission::{FormationMission, FormationRequest};
 use crate::reference::{Periodic, Reference};
 use nalgebra::Vector3;
-use swarm_core::scenario::{EstimatorKind, MissionAction, Scenario, VehicleEntry};
+use swarm_core::scenario::{
+    EstimatorKind, FormationShapeName, MissionAction, Scenario, VehicleEntry,
+};
 use swarm_core::so3;
 use swarm_core::vehicle::MultirotorParams;
 use swarm_proto::agent_state::AgentState;
+use swarm_proto::agent_to_agent::NeighbourState;
 use swarm_proto::agent_to_plant::{ActuatorCommand, Telemetry};
-use swarm_proto::operator::CommandKind;
+use swarm_proto::operator::{CommandKind, FormationShape};
 use swarm_proto::plant_to_agent::SensorFrame;
 use swarm_proto::trajectory::{FlatOutputs, Trajectory};
 use swarm_proto::SCHEMA_VERSION;
@@ -34,6 +39,8 @@ pub enum Mode {
     Hover,
     Track,
     Land,
+    /// Flying the formation behaviour (issue 6).
+    Formation,
 }
 
 impl Mode {
@@ -44,6 +51,7 @@ impl Mode {
             Mode::Hover => "hover",
             Mode::Track => "track",
             Mode::Land => "land",
+            Mode::Formation => "formation",
         }
     }
 }
@@ -57,6 +65,8 @@ enum Estimator {
 pub enum OnboardError {
     #[error("controller: {0}")]
     Control(#[from] ControlError),
+    #[error("formation: {0}")]
+    Formation(#[from] crate::formation::FormationConfigError),
 }
 
 /// What one tick produced.
@@ -66,6 +76,9 @@ pub struct TickOutput {
     pub telemetry: Telemetry,
     /// The public state (CONTRACT key), when an estimate exists.
     pub state: Option<AgentState>,
+    /// The anonymous formation message to publish on the own cell's key
+    /// (formation mode, behaviour steps only).
+    pub neighbour: Option<NeighbourState>,
 }
 
 pub struct Onboard {
@@ -82,6 +95,7 @@ pub struct Onboard {
     last_estimate: Option<VehicleState>,
     p_var: Vector3<f64>,
     rejected_commands: u64,
+    formation: FormationMission,
 }
 
 /// A queued mission step as an operator command for this agent, with
@@ -101,8 +115,36 @@ pub fn mission_commands(scenario: &Scenario, entry: &VehicleEntry) -> Vec<(f64, 
         .filter(|m| m.agents.includes(entry.id))
         .filter_map(|m| {
             let cmd = match &m.action {
-                // run by the launcher, which sends each agent its trajectory
-                MissionAction::Capt { .. } => return None,
+                // run by the launcher (CAPT dispatch, process control)
+                MissionAction::Capt { .. }
+                | MissionAction::KillAgents { .. }
+                | MissionAction::StartAgents { .. } => return None,
+                MissionAction::Formation {
+                    shape,
+                    scale_m,
+                    center_m,
+                    yaw_rad,
+                    aspect,
+                    leaders,
+                    path_to_m,
+                    speed_m_s,
+                } => CommandKind::Formation {
+                    shape: match shape {
+                        FormationShapeName::Circle => FormationShape::Circle,
+                        FormationShapeName::Ellipse => FormationShape::Ellipse,
+                        FormationShapeName::Line => FormationShape::Line,
+                        FormationShapeName::Square => FormationShape::Square,
+                        FormationShapeName::Hexagon => FormationShape::Hexagon,
+                        FormationShapeName::Sphere => FormationShape::Sphere,
+                    },
+                    scale_m: *scale_m,
+                    center_m: *center_m,
+                    yaw_rad: *yaw_rad,
+                    aspect: *aspect,
+                    leaders: leaders.clone(),
+                    path_to_m: *path_to_m,
+                    speed_m_s: *speed_m_s,
+                },
                 MissionAction::Takeoff {
                     height_m,
                     duration_s,
@@ -218,6 +260,36 @@ pub fn validate_command(cmd: &CommandKind) -> Result<(), String> {
             positive("laps", *laps)?;
             positive("ramp_s", *ramp_s)
         }
+        CommandKind::Formation { .. } => match formation_request(cmd) {
+            Some(req) => FormationMission::validate(&req),
+            None => Err("formation: not a formation command".into()),
+        },
+    }
+}
+
+/// The formation fields of a [`CommandKind::Formation`].
+fn formation_request(cmd: &CommandKind) -> Option<FormationRequest> {
+    match cmd {
+        CommandKind::Formation {
+            shape,
+            scale_m,
+            center_m,
+            yaw_rad,
+            aspect,
+            leaders,
+            path_to_m,
+            speed_m_s,
+        } => Some(FormationRequest {
+            shape: *shape,
+            scale_m: *scale_m,
+            center_m: *center_m,
+            yaw_rad: *yaw_rad,
+            aspect: *aspect,
+            leaders: leaders.clone(),
+            path_to_m: *path_to_m,
+            speed_m_s: *speed_m_s,
+        }),
+        _ => None,
     }
 }
 
@@ -253,11 +325,21 @@ impl Onboard {
             last_estimate: None,
             p_var: Vector3::zeros(),
             rejected_commands: 0,
+            formation: FormationMission::new(entry.id, FormationConfig::default())?,
         })
     }
 
     pub fn mode(&self) -> Mode {
         self.mode
+    }
+
+    /// The formation mode (the node feeds it neighbour messages).
+    pub fn formation_mut(&mut self) -> &mut FormationMission {
+        &mut self.formation
+    }
+
+    pub fn formation(&self) -> &FormationMission {
+        &self.formation
     }
 
     pub fn rejected_commands(&self) -> u64 {
@@ -346,6 +428,9 @@ impl Onboard {
 
     fn apply(&mut self, cmd: CommandKind, t: f64) {
         let airborne = self.mode != Mode::Landed;
+        if self.mode == Mode::Formation && !matches!(cmd, CommandKind::Formation { .. }) {
+            self.formation.stop();
+        }
         let (p0, yaw0) = self.anchor(t);
         match cmd {
             CommandKind::Takeoff {
@@ -427,6 +512,21 @@ impl Onboard {
                 ));
                 self.mode = Mode::Track;
             }
+            CommandKind::Formation { .. } => {
+                let started = formation_request(&cmd)
+                    .ok_or_else(|| "not a formation command".to_string())
+                    .and_then(|req| self.formation.start(t, &req));
+                match started {
+                    Ok(()) => {
+                        self.reference = Reference::Hold(FlatOutputs::hold(p0, yaw0));
+                        self.mode = Mode::Formation;
+                    }
+                    Err(e) => {
+                        self.rejected_commands += 1;
+                        tracing::warn!(id = self.id, reason = %e, "formation command rejected");
+                    }
+                }
+            }
         }
     }
 
@@ -463,7 +563,17 @@ impl Onboard {
         self.update_estimate(frame);
         self.run_queue(t);
         self.advance_mode(t);
-        let reference = self.reference.eval(t);
+        let mut neighbour = None;
+        let reference = match (self.mode, &self.last_estimate) {
+            (Mode::Formation, Some(est)) if est.is_finite() => {
+                let (r, msg) = self.formation.tick(t, est.p, est.v);
+                neighbour = msg;
+                // a later command (hover, land) starts from here
+                self.reference = Reference::Hold(FlatOutputs::hold(est.p, r.yaw));
+                Some(r)
+            }
+            _ => self.reference.eval(t),
+        };
         let speeds = match (&self.last_estimate, &reference) {
             (Some(est), Some(r)) if est.is_finite() => {
                 self.controller.update(est, r, frame.dt).rotor_speeds
@@ -496,6 +606,7 @@ impl Onboard {
             },
             telemetry,
             state,
+            neighbour,
         }
     }
 

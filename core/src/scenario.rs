@@ -222,6 +222,15 @@ pub struct VehicleEntry {
     pub yaw: f64,
     #[serde(default)]
     pub estimator: EstimatorKind,
+    /// Whether the launcher starts this agent (and the plant spawns its
+    /// vehicle) at the start of the run. `false`: the vehicle joins only
+    /// when a `start_agents` step starts its agent.
+    #[serde(default = "default_true", skip_serializing_if = "is_true")]
+    pub spawn: bool,
+}
+
+fn is_true(b: &bool) -> bool {
+    *b
 }
 
 /// A block of identical vehicles on a grid (expanded into [`VehicleEntry`]s).
@@ -319,6 +328,57 @@ pub enum MissionAction {
         #[serde(default = "default_capt_lead")]
         lead_s: f64,
     },
+    /// Fly in formation (issue 6; sent to the agents as the operator
+    /// command of the same name). `leaders` carry the absolute reference:
+    /// `center_m`, or the straight path from `center_m` to `path_to_m` at
+    /// `speed_m_s`. `agents` selects who receives the step.
+    Formation {
+        shape: FormationShapeName,
+        /// Size of the shape, m.
+        scale_m: f64,
+        center_m: [f64; 3],
+        #[serde(default)]
+        yaw_rad: f64,
+        /// Ellipse: y semi-axis over x semi-axis.
+        #[serde(default = "default_aspect")]
+        aspect: f64,
+        #[serde(default)]
+        leaders: Vec<u32>,
+        #[serde(default)]
+        path_to_m: Option<[f64; 3]>,
+        #[serde(default = "default_formation_speed")]
+        speed_m_s: f64,
+    },
+    /// Executed by the launcher: SIGKILL the agent processes `ids` (their
+    /// exit does not count as a run failure). `agents` is ignored.
+    KillAgents {
+        ids: Vec<u32>,
+    },
+    /// Executed by the launcher: start the agent processes `ids` (vehicles
+    /// with `spawn = false`, or killed ones). `agents` is ignored.
+    StartAgents {
+        ids: Vec<u32>,
+    },
+}
+
+/// Shape names of [`MissionAction::Formation`].
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum FormationShapeName {
+    Circle,
+    Ellipse,
+    Line,
+    Square,
+    Hexagon,
+    Sphere,
+}
+
+fn default_aspect() -> f64 {
+    0.5
+}
+
+fn default_formation_speed() -> f64 {
+    1.0
 }
 
 fn default_ramp() -> f64 {
@@ -403,6 +463,7 @@ impl Scenario {
                     ],
                     yaw: 0.0,
                     estimator: g.estimator,
+                    spawn: true,
                 });
             }
         }
@@ -494,6 +555,47 @@ impl Scenario {
                 if !(lead_s.is_finite() && *lead_s > 0.0) {
                     return bad(format!("mission[{i}] (capt): lead_s must be > 0"));
                 }
+            }
+            match &m.action {
+                MissionAction::KillAgents { ids: list }
+                | MissionAction::StartAgents { ids: list } => {
+                    if let Some(x) = list.iter().find(|x| !ids.contains(x)) {
+                        return bad(format!("mission[{i}] names unknown vehicle {x}"));
+                    }
+                }
+                MissionAction::Formation {
+                    scale_m,
+                    center_m,
+                    yaw_rad,
+                    aspect,
+                    leaders,
+                    path_to_m,
+                    speed_m_s,
+                    ..
+                } => {
+                    let finite = center_m
+                        .iter()
+                        .chain(path_to_m.iter().flatten())
+                        .all(|x| x.is_finite());
+                    if !(finite && yaw_rad.is_finite()) {
+                        return bad(format!("mission[{i}] (formation): center_m, path_to_m and yaw_rad must be finite"));
+                    }
+                    for (name, x) in [
+                        ("scale_m", *scale_m),
+                        ("aspect", *aspect),
+                        ("speed_m_s", *speed_m_s),
+                    ] {
+                        if !(x.is_finite() && x > 0.0) {
+                            return bad(format!("mission[{i}] (formation): {name} must be > 0"));
+                        }
+                    }
+                    if let Some(x) = leaders.iter().find(|x| !ids.contains(x)) {
+                        return bad(format!(
+                            "mission[{i}] (formation): leader {x} is not a vehicle"
+                        ));
+                    }
+                }
+                _ => {}
             }
             if let AgentSelector::Named(s) = &m.agents {
                 if s != "all" {

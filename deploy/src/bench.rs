@@ -131,6 +131,7 @@ pub async fn lockstep(b: LockstepBench) -> Result<String> {
             no_coordinator: true,
             no_plot: true,
             progress: false,
+            agent_args: Vec::new(),
         };
         let r = launcher::run(opts).await?;
         // bare ping-pong through a fresh router on the same endpoint

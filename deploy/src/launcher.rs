@@ -32,6 +32,14 @@ pub struct RunOptions {
     pub no_plot: bool,
     /// Print progress lines to stderr.
     pub progress: bool,
+    /// Extra arguments for every agent process (e.g. `--neighbour-keys all`).
+    pub agent_args: Vec<String>,
+}
+
+/// A process step of the scenario, run by the launcher.
+enum ProcStep {
+    Kill(Vec<u32>),
+    Start(Vec<u32>),
 }
 
 /// A finished run.
@@ -132,6 +140,17 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
         })
         .collect();
     capt_steps.sort_by(|a, b| a.0.total_cmp(&b.0));
+    // `kill_agents` / `start_agents` steps are run here too.
+    let mut proc_steps: Vec<(f64, ProcStep)> = scenario
+        .mission
+        .iter()
+        .filter_map(|m| match &m.action {
+            MissionAction::KillAgents { ids } => Some((m.at_s, ProcStep::Kill(ids.clone()))),
+            MissionAction::StartAgents { ids } => Some((m.at_s, ProcStep::Start(ids.clone()))),
+            _ => None,
+        })
+        .collect();
+    proc_steps.sort_by(|a, b| b.0.total_cmp(&a.0)); // pop() gives the earliest
     capt_steps.reverse(); // pop() gives the earliest
     if !capt_steps.is_empty() && opts.no_coordinator {
         bail!(
@@ -220,22 +239,26 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
             false,
         )?);
     }
-    for v in &scenario.vehicles {
+    let spawn_agent = |id: u32, log: PathBuf| {
         let mut args = vec![
             "--id".to_string(),
-            v.id.to_string(),
+            id.to_string(),
             "--scenario".into(),
             scen.clone(),
         ];
         args.extend(base.iter().cloned());
-        fleet.push(children::spawn(
-            &format!("agent-{}", v.id),
-            &agent_bin,
-            &args,
-            &run_dir.join(format!("agent-{}.log", v.id)),
-            false,
+        args.extend(opts.agent_args.iter().cloned());
+        children::spawn(&format!("agent-{id}"), &agent_bin, &args, &log, false)
+    };
+    for v in scenario.vehicles.iter().filter(|v| v.spawn) {
+        fleet.push(spawn_agent(
+            v.id,
+            run_dir.join(format!("agent-{}.log", v.id)),
         )?);
     }
+    // processes killed on purpose by a `kill_agents` step (index in the fleet)
+    let mut killed: Vec<usize> = Vec::new();
+    let mut starts = 0usize;
     eprintln!(
         "spawned plant, {}{} agents ({} s of simulation, rate {})",
         if opts.no_coordinator {
@@ -243,7 +266,7 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
         } else {
             "coordinator, "
         },
-        scenario.vehicles.len(),
+        scenario.vehicles.iter().filter(|v| v.spawn).count(),
         scenario.duration_s,
         opts.rate
     );
@@ -266,7 +289,7 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
                 if !st.success() {
                     fail = Some(format!("plant failed ({})", children::describe(&st)));
                 }
-            } else if !st.success() {
+            } else if !st.success() && !killed.contains(&i) {
                 fail = Some(format!(
                     "{} exited early ({})\n  last log lines of {}:\n    {}",
                     p.name,
@@ -308,6 +331,44 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
                 pending = Some(tokio::spawn(async move {
                     capt_dispatch::dispatch(&session, &keys, &states, &req).await
                 }));
+            }
+        }
+        while proc_steps
+            .last()
+            .is_some_and(|(at, _)| t_now.is_some_and(|t| t >= *at))
+        {
+            let Some((at, step)) = proc_steps.pop() else {
+                break;
+            };
+            match step {
+                ProcStep::Kill(ids) => {
+                    for id in ids {
+                        let name = format!("agent-{id}");
+                        for (i, p) in fleet.procs.iter().enumerate() {
+                            if p.name == name && p.status.is_none() {
+                                p.signal(libc::SIGKILL);
+                                killed.push(i);
+                            }
+                        }
+                    }
+                    eprintln!("  t = {at:.2} s: killed agents by scenario step");
+                }
+                ProcStep::Start(ids) => {
+                    for id in ids {
+                        let running = fleet
+                            .procs
+                            .iter()
+                            .any(|p| p.name == format!("agent-{id}") && p.status.is_none());
+                        if running {
+                            eprintln!("  start_agents: agent {id} is already running");
+                            continue;
+                        }
+                        starts += 1;
+                        let log = run_dir.join(format!("agent-{id}-start{starts}.log"));
+                        fleet.push(spawn_agent(id, log)?);
+                    }
+                    eprintln!("  t = {at:.2} s: started agents by scenario step");
+                }
             }
         }
         if opts.progress && last_progress.elapsed() > Duration::from_secs(2) {
@@ -384,8 +445,14 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
         &run_dir.display().to_string(),
     );
     let mut ok = agents_done;
-    for p in &fleet.procs {
+    for (i, p) in fleet.procs.iter().enumerate() {
         let code = p.status.and_then(|s| s.code()).unwrap_or(-1);
+        if killed.contains(&i) {
+            summary
+                .exit_codes
+                .push((format!("{} (killed by the scenario)", p.name), code));
+            continue;
+        }
         if code != 0 {
             ok = false;
             eprintln!(

@@ -1,9 +1,11 @@
 //! `swarm`: the launcher and operator CLI of the swarm runtime.
 
 mod bench;
+mod bench_formation;
 mod binaries;
 mod capt_dispatch;
 mod children;
+mod formation_cli;
 mod launcher;
 mod plot;
 mod query;
@@ -85,6 +87,9 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Put every agent of a running swarm into a formation (anonymous,
+    /// neighbour-relative; leaders carry the absolute pose).
+    Formation(formation_cli::FormationArgs),
     /// Ask the coordinator (CAPT or health) and print the reply as JSON.
     Query {
         #[command(subcommand)]
@@ -155,6 +160,20 @@ enum BenchCmd {
         #[arg(long, default_value = "runs")]
         out: PathBuf,
     },
+    /// Neighbour traffic of the formation behaviour at constant density:
+    /// local cells vs all-to-all (messages and CPU per agent).
+    Formation {
+        #[command(flatten)]
+        net: NetArgs,
+        /// Swarm sizes, comma separated.
+        #[arg(long, default_value = "16,32,64", value_delimiter = ',')]
+        agents: Vec<usize>,
+        /// Simulated seconds per run (the formation starts at 2 s).
+        #[arg(long, default_value_t = 6.0)]
+        duration: f64,
+        #[arg(long, default_value = "runs")]
+        out: PathBuf,
+    },
     /// CAPT query round trip through Zenoh (a coordinator child on loopback) beside the same solve in process.
     CaptQuery {
         /// Robot counts (M = N goals, unit cube), comma separated.
@@ -213,6 +232,7 @@ async fn run_and_report(scenario: PathBuf, agents: Option<usize>, run: RunArgs) 
         no_coordinator: run.no_coordinator,
         no_plot: run.no_plot,
         progress: true,
+        agent_args: Vec::new(),
     };
     let result = launcher::run(opts).await?;
     eprintln!();
@@ -268,6 +288,11 @@ fn main() {
                 println!("{}", query::health(&operator_net(net), timeout_of(timeout)?).await?);
                 Ok(true)
             }
+            Cmd::Formation(args) => {
+                let net = operator_net(args.net.clone());
+                println!("{}", formation_cli::send(&net, &args).await?);
+                Ok(true)
+            }
             Cmd::Capt {
                 net,
                 goals,
@@ -304,6 +329,25 @@ fn main() {
                 }
                 drop(cache);
                 let _ = session.close().await;
+                Ok(true)
+            }
+            Cmd::Bench {
+                what:
+                    BenchCmd::Formation {
+                        net,
+                        agents,
+                        duration,
+                        out,
+                    },
+            } => {
+                let table = bench_formation::formation(bench_formation::FormationBench {
+                    net,
+                    agents,
+                    duration_s: duration,
+                    out_root: out,
+                })
+                .await?;
+                println!("{table}");
                 Ok(true)
             }
             Cmd::Bench {

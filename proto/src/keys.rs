@@ -208,6 +208,12 @@ impl Keys {
         format!("swarm/{}/cell/{}/{}/{}/state", self.ns, c.i, c.j, c.k)
     }
 
+    /// `swarm/{ns}/cell/*/*/*/state` — every cell: the all-to-all baseline
+    /// of the neighbour-traffic benchmark (not used by the formation itself).
+    pub fn cell_state_all(&self) -> String {
+        format!("swarm/{}/cell/*/*/*/state", self.ns)
+    }
+
     /// The keys of the cells around `p` (its own included) that a robot with
     /// sensing range `cell_m` subscribes to: 27 in 3-D, the 9 of its layer
     /// in [`CellDims::Planar`]. Every point within `cell_m` of `p` lies in

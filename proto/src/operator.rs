@@ -48,4 +48,73 @@ pub enum CommandKind {
         laps: f64,
         ramp_s: f64,
     },
+    /// Fly in formation (issue 6): every agent runs the anonymous,
+    /// neighbour-relative formation behaviour. Agents listed in `leaders`
+    /// carry the absolute reference (`center_m`, or the straight path from
+    /// `center_m` to `path_to_m` at `speed_m_s`); the others use only
+    /// neighbour messages and their own estimate.
+    Formation {
+        shape: FormationShape,
+        /// Size of the shape, m (circle/sphere radius, half side of the
+        /// square, circumradius of the hexagon, half length of the line,
+        /// x semi-axis of the ellipse).
+        scale_m: f64,
+        /// Centre, world, m (used by leaders only).
+        center_m: [f64; 3],
+        /// Rotation of the shape about world z, rad.
+        #[serde(default)]
+        yaw_rad: f64,
+        /// Ellipse only: y semi-axis over x semi-axis.
+        #[serde(default = "default_aspect")]
+        aspect: f64,
+        /// Ids of the leaders (empty: keep the current roles).
+        #[serde(default)]
+        leaders: Vec<u32>,
+        /// Leaders fly the centre from `center_m` to this point, m.
+        #[serde(default)]
+        path_to_m: Option<[f64; 3]>,
+        /// Cruise speed of that path, m/s.
+        #[serde(default = "default_formation_speed")]
+        speed_m_s: f64,
+    },
+}
+
+fn default_aspect() -> f64 {
+    0.5
+}
+
+fn default_formation_speed() -> f64 {
+    1.0
+}
+
+/// The shapes of [`CommandKind::Formation`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FormationShape {
+    Circle,
+    Ellipse,
+    Line,
+    Square,
+    Hexagon,
+    /// 3-D shell (sphere).
+    Sphere,
+}
+
+impl std::str::FromStr for FormationShape {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Ok(match s {
+            "circle" => Self::Circle,
+            "ellipse" => Self::Ellipse,
+            "line" => Self::Line,
+            "square" => Self::Square,
+            "hexagon" => Self::Hexagon,
+            "sphere" | "shell" => Self::Sphere,
+            _ => {
+                return Err(format!(
+                    "unknown shape '{s}' (circle, ellipse, line, square, hexagon, sphere)"
+                ))
+            }
+        })
+    }
 }

@@ -117,6 +117,16 @@ fn commands() -> Vec<AgentCommand> {
             laps: 1.0,
             ramp_s: 1.0,
         },
+        CommandKind::Formation {
+            shape: swarm_proto::operator::FormationShape::Ellipse,
+            scale_m: 2.5,
+            center_m: [0.0, 0.0, 1.0],
+            yaw_rad: 0.1,
+            aspect: 0.6,
+            leaders: vec![0, 3],
+            path_to_m: Some([10.0, 0.0, 1.0]),
+            speed_m_s: 1.0,
+        },
     ]
     .into_iter()
     .map(|command| AgentCommand {

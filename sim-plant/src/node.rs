@@ -21,7 +21,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use swarm_core::scenario::{EstimatorKind, Scenario};
 use swarm_core::so3;
-use swarm_core::vehicle::{default_vehicle_dir, VehicleSpec};
+use swarm_core::vehicle::{default_vehicle_dir, MultirotorParams, VehicleSpec};
 use swarm_net::NetArgs;
 use swarm_proto::agent_to_plant::{ActuatorCommand, AgentToPlant, Telemetry};
 use swarm_proto::plant::{AgentReport, Clock, EventKind, PlantEvent, PlantReport, PlantRequest};
@@ -113,6 +113,10 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
     let mut world = World::from_config(&sim, &scenario.world);
     let faults = FaultsConfig::default();
     let mut vehicles: BTreeMap<u32, Vehicle> = BTreeMap::new();
+    // where a vehicle (re-)enters the world when its agent joins after a
+    // `spawn = false` or a departure: its scenario start, at rest
+    let mut late_bodies: BTreeMap<u32, (MultirotorParams, MultirotorState)> = BTreeMap::new();
+    let initial_agents = scenario.vehicles.iter().filter(|v| v.spawn).count();
     for entry in &scenario.vehicles {
         let params = match VehicleSpec::resolve(&entry.vehicle, &vdir)? {
             VehicleSpec::Multirotor(m) => m,
@@ -123,9 +127,13 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
             ),
         };
         let state = MultirotorState::at_rest(Vector3::from(entry.p), entry.yaw);
-        world
-            .add(entry.id, params.clone(), state)
-            .with_context(|| format!("adding vehicle {}", entry.id))?;
+        // vehicles with `spawn = false` enter the world when their agent joins
+        if entry.spawn {
+            world
+                .add(entry.id, params.clone(), state)
+                .with_context(|| format!("adding vehicle {}", entry.id))?;
+        }
+        late_bodies.insert(entry.id, (params.clone(), state));
         vehicles.insert(
             entry.id,
             Vehicle {
@@ -276,6 +284,15 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
                                         ),
                                     );
                                 } else if barrier.join(j.id, [0.0; 4]) {
+                                    if world.body(j.id).is_none() {
+                                        if let Some((params, state)) = late_bodies.get(&j.id) {
+                                            if let Err(e) =
+                                                world.add(j.id, params.clone(), *state)
+                                            {
+                                                tracing::warn!(id = j.id, error = %e, "cannot add the vehicle");
+                                            }
+                                        }
+                                    }
                                     tracing::info!(id = j.id, tick, "agent joined");
                                     publish_event(
                                         &events_pub,
@@ -358,7 +375,7 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
 
     // Start-up: wait until every scenario agent has joined.
     loop {
-        let expected = vehicles.len();
+        let expected = initial_agents;
         if barrier.len() >= expected {
             break;
         }

@@ -277,3 +277,142 @@ pub fn processes_mentioning(needle: &str) -> Vec<(u32, String)> {
     }
     out
 }
+
+/// Formation measures on telemetry (issue 6), against the slots of the
+/// agent's own shape code (`swarm_agent::formation::Formation::slots`).
+pub mod formation {
+    use super::{Row, Telemetry};
+    use nalgebra::Vector3;
+    use std::collections::BTreeMap;
+    pub use swarm_agent::formation::{Formation, Shape};
+
+    /// How well a set of positions fits the slots of a formation.
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    pub struct Fit {
+        /// Largest distance of a robot to its nearest slot, m.
+        pub max_slot_error_m: f64,
+        /// Every robot's nearest slot is a different one.
+        pub bijective: bool,
+        /// Largest relative deviation of a gap between robots on
+        /// consecutive slots from the gap between those slots.
+        pub max_spacing_dev: f64,
+    }
+
+    impl Fit {
+        /// The issue's criterion: within 5 cm of a distinct slot, spacing
+        /// even within 5 %.
+        pub fn converged(&self) -> bool {
+            self.bijective && self.max_slot_error_m <= 0.05 && self.max_spacing_dev <= 0.05
+        }
+    }
+
+    pub fn fit(f: &Formation, p: &[[f64; 3]]) -> Fit {
+        let n = p.len();
+        let slots = f.slots(n);
+        let mut nearest = Vec::with_capacity(n);
+        let mut max_err: f64 = 0.0;
+        for q in p {
+            let q = Vector3::from(*q);
+            let (k, d) = slots
+                .iter()
+                .enumerate()
+                .map(|(k, s)| (k, (q - s).norm()))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .unwrap_or((0, f64::INFINITY));
+            nearest.push(k);
+            max_err = max_err.max(d);
+        }
+        let mut seen = nearest.clone();
+        seen.sort_unstable();
+        seen.dedup();
+        let bijective = seen.len() == n;
+        let mut max_dev: f64 = if bijective { 0.0 } else { f64::INFINITY };
+        if bijective && n >= 2 {
+            let mut by_slot = vec![Vector3::zeros(); n];
+            for (i, &k) in nearest.iter().enumerate() {
+                by_slot[k] = Vector3::from(p[i]);
+            }
+            let gaps = if matches!(f.shape, Shape::Line) {
+                n - 1
+            } else {
+                n
+            };
+            for k in 0..gaps {
+                let k1 = (k + 1) % n;
+                let g = (by_slot[k1] - by_slot[k]).norm();
+                let g0 = (slots[k1] - slots[k]).norm();
+                max_dev = max_dev.max((g - g0).abs() / g0);
+            }
+        }
+        Fit {
+            max_slot_error_m: max_err,
+            bijective,
+            max_spacing_dev: max_dev,
+        }
+    }
+
+    /// Telemetry rows grouped by time stamp (every robot of one row time).
+    pub fn snapshots(tel: &Telemetry) -> BTreeMap<i64, Vec<&Row>> {
+        let mut m: BTreeMap<i64, Vec<&Row>> = BTreeMap::new();
+        for r in &tel.rows {
+            if r.t.is_finite() {
+                m.entry((r.t * 1e4).round() as i64).or_default().push(r);
+            }
+        }
+        m
+    }
+
+    /// First time in `[t0, t1)` from which the robots in `mode` (and only
+    /// those, `n` of them) fit `f` and keep fitting for `hold_s`; with the
+    /// fit at that time. `center` gives the formation centre at time t.
+    pub fn convergence_time(
+        tel: &Telemetry,
+        f: &Formation,
+        center: impl Fn(f64) -> Vector3<f64>,
+        n: usize,
+        (t0, t1): (f64, f64),
+        hold_s: f64,
+    ) -> Option<(f64, Fit)> {
+        let mut since: Option<(f64, Fit)> = None;
+        for rows in snapshots(tel).values() {
+            let t = rows[0].t;
+            if t < t0 || t >= t1 {
+                continue;
+            }
+            let p: Vec<[f64; 3]> = rows
+                .iter()
+                .filter(|r| r.mode == "formation")
+                .map(|r| r.p)
+                .collect();
+            let mut g = *f;
+            g.center_m = center(t);
+            let fit = fit(&g, &p);
+            if p.len() == n && fit.converged() {
+                let s = *since.get_or_insert((t, fit));
+                if t - s.0 >= hold_s {
+                    return Some(s);
+                }
+            } else {
+                since = None;
+            }
+        }
+        None
+    }
+
+    /// Smallest distance between any two robots over all snapshots, m.
+    pub fn min_pair_distance(tel: &Telemetry) -> f64 {
+        let mut d = f64::INFINITY;
+        for rows in snapshots(tel).values() {
+            for (i, a) in rows.iter().enumerate() {
+                for b in &rows[i + 1..] {
+                    let dd = (0..3)
+                        .map(|k| (a.p[k] - b.p[k]).powi(2))
+                        .sum::<f64>()
+                        .sqrt();
+                    d = d.min(dd);
+                }
+            }
+        }
+        d
+    }
+}

@@ -1,0 +1,180 @@
+//! End-to-end tests of the formation behaviour (issue 6) with real agent
+//! processes: convergence to a circle from random starts, the seed's shape
+//! sequence, re-spacing after killed agents and absorption of started ones,
+//! and a moving formation. Numbers come from the plant's `telemetry.csv`
+//! (true positions, every 20 ms) and the run summary.
+//!
+//! The runs are serialised (one at a time) so that 12 agents have the two
+//! cores to themselves and the lockstep runs near real time.
+
+use nalgebra::Vector3;
+use std::sync::Mutex;
+use swarm_agent::formation_mission::cruise_path;
+use swarm_tests::formation::{convergence_time, min_pair_distance, snapshots, Formation, Shape};
+use swarm_tests::*;
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+/// `2R` of the formation's default configuration, m.
+const TWO_R_M: f64 = 0.30;
+/// A fit must hold this long to count as converged, s.
+const HOLD_S: f64 = 1.0;
+
+fn center() -> Vector3<f64> {
+    Vector3::new(0.0, 0.0, 1.0)
+}
+
+fn fixed(_t: f64) -> Vector3<f64> {
+    center()
+}
+
+fn check_safety(run: &Run) {
+    let s = &run.summary;
+    assert_eq!(s["collisions"], 0, "{s}");
+    let min_sep = s["min_separation_m"].as_f64().unwrap_or(0.0);
+    assert!(
+        min_sep >= TWO_R_M,
+        "summary min separation {min_sep} m < 2R: {s}"
+    );
+    let tel = run.telemetry().expect("telemetry");
+    let d = min_pair_distance(&tel);
+    assert!(d >= TWO_R_M, "telemetry min pair distance {d} m < 2R");
+    eprintln!("min separation: summary {min_sep:.3} m, telemetry {d:.3} m");
+}
+
+#[test]
+fn twelve_agents_random_to_circle_then_hexagon_ellipse_line_square() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let run = swarm_up(
+        &shipped("formation-shapes"),
+        "fshapes",
+        &["--no-coordinator"],
+    )
+    .expect("formation-shapes run");
+    check_safety(&run);
+    let tel = run.telemetry().expect("telemetry");
+    let c = center();
+    let steps = [
+        (3.0, 18.0, 15.0, Formation::new(Shape::Circle, c, 2.0, 0.0)),
+        (
+            18.0,
+            28.0,
+            10.0,
+            Formation::new(Shape::Hexagon, c, 2.0, 0.0),
+        ),
+        (
+            28.0,
+            38.0,
+            10.0,
+            Formation::new(Shape::Ellipse { aspect: 0.6 }, c, 2.5, 0.0),
+        ),
+        (38.0, 48.0, 10.0, Formation::new(Shape::Line, c, 3.0, 0.0)),
+        (48.0, 58.0, 10.0, Formation::new(Shape::Square, c, 1.8, 0.0)),
+    ];
+    for (t0, t1, limit, f) in steps {
+        let got = convergence_time(&tel, &f, fixed, 12, (t0, t1), HOLD_S);
+        let Some((t, fit)) = got else {
+            panic!("{:?} not converged within [{t0}, {t1}) s", f.shape);
+        };
+        eprintln!(
+            "{:?}: converged {:.2} s after the command (slot error {:.3} m, spacing {:.1} %)",
+            f.shape,
+            t - t0,
+            fit.max_slot_error_m,
+            fit.max_spacing_dev * 100.0
+        );
+        assert!(
+            t - t0 <= limit,
+            "{:?} took {} s > {limit} s",
+            f.shape,
+            t - t0
+        );
+    }
+}
+
+#[test]
+fn kill_three_of_a_converged_circle_then_start_two() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let run = swarm_up(&shipped("formation-churn"), "fchurn", &["--no-coordinator"])
+        .expect("formation-churn run");
+    check_safety(&run);
+    let tel = run.telemetry().expect("telemetry");
+    let circle = Formation::new(Shape::Circle, center(), 2.0, 0.0);
+    let (t12, _) = convergence_time(&tel, &circle, fixed, 12, (3.0, 16.0), HOLD_S)
+        .expect("12 converged before the kill");
+    eprintln!("12 robots converged {:.2} s after the command", t12 - 3.0);
+    // the killed agents are gone from the plant
+    let after: Vec<u32> = snapshots(&tel)
+        .values()
+        .find(|rows| rows[0].t > 17.0)
+        .map(|rows| rows.iter().map(|r| r.id).collect())
+        .unwrap_or_default();
+    assert_eq!(after.len(), 9, "robots after the kill: {after:?}");
+    assert!(!after.iter().any(|id| [3, 7, 11].contains(id)), "{after:?}");
+    let (t9, f9) = convergence_time(&tel, &circle, fixed, 9, (16.0, 26.0), HOLD_S)
+        .expect("9 re-spaced after the kill");
+    eprintln!(
+        "9 re-spaced {:.2} s after the kill (slot error {:.3} m, spacing {:.1} %)",
+        t9 - 16.0,
+        f9.max_slot_error_m,
+        f9.max_spacing_dev * 100.0
+    );
+    assert!(t9 - 16.0 <= 8.0, "re-spacing took {} s", t9 - 16.0);
+    let (t11, f11) = convergence_time(&tel, &circle, fixed, 11, (26.0, 35.0), HOLD_S)
+        .expect("11 absorbed after the start");
+    eprintln!(
+        "2 started agents absorbed {:.2} s after the start step (slot error {:.3} m, spacing {:.1} %)",
+        t11 - 26.0,
+        f11.max_slot_error_m,
+        f11.max_spacing_dev * 100.0
+    );
+    assert!(t11 - 26.0 <= 8.0, "absorption took {} s", t11 - 26.0);
+    // the kill is not a run failure
+    assert_eq!(run.summary["ok"], true, "{}", run.summary);
+}
+
+#[test]
+fn leader_moves_the_circle_10_m_at_1_mps_shape_error_rms_below_10_cm() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let run = swarm_up(
+        &shipped("formation-moving"),
+        "fmoving",
+        &["--no-coordinator"],
+    )
+    .expect("formation-moving run");
+    check_safety(&run);
+    let tel = run.telemetry().expect("telemetry");
+    let circle = Formation::new(Shape::Circle, center(), 2.0, 0.0);
+    convergence_time(&tel, &circle, fixed, 12, (3.0, 16.0), HOLD_S).expect("converged at rest");
+    let path = cruise_path(16.0, center(), Vector3::new(10.0, 0.0, 1.0), 1.0).expect("path");
+    let (mut sum, mut n, mut worst) = (0.0, 0usize, 0.0f64);
+    for rows in snapshots(&tel).values() {
+        let t = rows[0].t;
+        if t < 16.0 || t > path.t_end() {
+            continue;
+        }
+        let mut f = circle;
+        f.center_m = path.eval(t).p;
+        let p: Vec<[f64; 3]> = rows.iter().map(|r| r.p).collect();
+        let slots = f.slots(p.len());
+        for q in &p {
+            let q = Vector3::from(*q);
+            let d = slots
+                .iter()
+                .map(|s| (q - s).norm())
+                .fold(f64::INFINITY, f64::min);
+            sum += d * d;
+            n += 1;
+            worst = worst.max(d);
+        }
+    }
+    let rms = (sum / n.max(1) as f64).sqrt();
+    eprintln!(
+        "moving: shape error RMS {:.3} m, worst {:.3} m over {n} samples",
+        rms, worst
+    );
+    assert!(n > 1000, "too few samples: {n}");
+    assert!(rms <= 0.10, "shape error RMS {rms} m > 0.10 m");
+    let end = path.eval(path.t_end()).p;
+    assert!((end.x - 10.0).abs() < 1e-9);
+}
