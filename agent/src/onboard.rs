@@ -405,6 +405,13 @@ impl Onboard {
     /// Apply every queued command due at `t`.
     fn run_queue(&mut self, t: f64) {
         while self.queue.first().is_some_and(|(at, _)| *at <= t + 1e-9) {
+            // a formation waits for a running takeoff to finish (an agent
+            // started late gets both at once and must leave the ground first)
+            if self.mode == Mode::Takeoff
+                && matches!(self.queue[0].1, CommandKind::Formation { .. })
+            {
+                break;
+            }
             let (_, cmd) = self.queue.remove(0);
             self.apply(cmd, t);
         }
