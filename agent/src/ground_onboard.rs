@@ -160,6 +160,7 @@ impl GroundOnboard {
                 mode: act.mode.to_string(),
             },
             state: Some(state),
+            neighbour: None,
         }
     }
 }

@@ -10,6 +10,7 @@
 pub mod control;
 pub mod estimation;
 pub mod formation;
+pub mod formation_mission;
 pub mod ground;
 pub mod ground_onboard;
 #[cfg(feature = "runtime")]

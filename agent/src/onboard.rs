@@ -12,15 +12,20 @@ use crate::control::{
 use crate::estimation::mocap::MocapEstimator;
 use crate::estimation::onboard_ukf::UkfEstimator;
 use crate::estimation::{FilterStats, Health};
+use crate::formation::FormationConfig;
+use crate::formation_mission::{FormationMission, FormationRequest};
 use crate::planning::fly::{plan_from_reference, FlyOptions};
 use crate::reference::{Periodic, Reference};
 use nalgebra::Vector3;
-use swarm_core::scenario::{EstimatorKind, MissionAction, Scenario, VehicleEntry};
+use swarm_core::scenario::{
+    EstimatorKind, FormationShapeName, MissionAction, Scenario, VehicleEntry,
+};
 use swarm_core::so3;
 use swarm_core::vehicle::MultirotorParams;
 use swarm_proto::agent_state::AgentState;
+use swarm_proto::agent_to_agent::NeighbourState;
 use swarm_proto::agent_to_plant::{ActuatorCommand, Telemetry};
-use swarm_proto::operator::{CommandKind, CommandWaypoint};
+use swarm_proto::operator::{CommandKind, CommandWaypoint, FormationShape};
 use swarm_proto::plant_to_agent::SensorFrame;
 use swarm_proto::trajectory::{FlatOutputs, Trajectory};
 use swarm_proto::SCHEMA_VERSION;
@@ -57,6 +62,8 @@ pub enum Mode {
     /// The estimate became too uncertain for the mission: holding position
     /// on the best estimate (estimator health, [`Health::HoldPosition`]).
     Hold,
+    /// Flying the formation behaviour (issue 6).
+    Formation,
 }
 
 impl Mode {
@@ -69,6 +76,7 @@ impl Mode {
             Mode::Track => "track",
             Mode::Land => "land",
             Mode::Hold => "hold",
+            Mode::Formation => "formation",
         }
     }
 }
@@ -85,6 +93,8 @@ pub enum OnboardError {
     Control(#[from] ControlError),
     #[error("estimator: {0}")]
     Estimation(#[from] crate::estimation::EstimationError),
+    #[error("formation: {0}")]
+    Formation(#[from] crate::formation::FormationConfigError),
 }
 
 /// What one tick produced.
@@ -94,6 +104,9 @@ pub struct TickOutput {
     pub telemetry: Telemetry,
     /// The public state (CONTRACT key), when an estimate exists.
     pub state: Option<AgentState>,
+    /// The anonymous formation message to publish on the own cell's key
+    /// (formation mode, behaviour steps only).
+    pub neighbour: Option<NeighbourState>,
 }
 
 pub struct Onboard {
@@ -111,6 +124,7 @@ pub struct Onboard {
     last_estimate: Option<VehicleState>,
     p_var: Vector3<f64>,
     rejected_commands: u64,
+    formation: FormationMission,
 }
 
 /// A queued mission step as an operator command for this agent, with
@@ -130,8 +144,36 @@ pub fn mission_commands(scenario: &Scenario, entry: &VehicleEntry) -> Vec<(f64, 
         .filter(|m| m.agents.includes(entry.id))
         .filter_map(|m| {
             let cmd = match &m.action {
-                // run by the launcher, which sends each agent its trajectory
-                MissionAction::Capt { .. } => return None,
+                // run by the launcher (CAPT dispatch, process control)
+                MissionAction::Capt { .. }
+                | MissionAction::KillAgents { .. }
+                | MissionAction::StartAgents { .. } => return None,
+                MissionAction::Formation {
+                    shape,
+                    scale_m,
+                    center_m,
+                    yaw_rad,
+                    aspect,
+                    leaders,
+                    path_to_m,
+                    speed_m_s,
+                } => CommandKind::Formation {
+                    shape: match shape {
+                        FormationShapeName::Circle => FormationShape::Circle,
+                        FormationShapeName::Ellipse => FormationShape::Ellipse,
+                        FormationShapeName::Line => FormationShape::Line,
+                        FormationShapeName::Square => FormationShape::Square,
+                        FormationShapeName::Hexagon => FormationShape::Hexagon,
+                        FormationShapeName::Sphere => FormationShape::Sphere,
+                    },
+                    scale_m: *scale_m,
+                    center_m: *center_m,
+                    yaw_rad: *yaw_rad,
+                    aspect: *aspect,
+                    leaders: leaders.clone(),
+                    path_to_m: *path_to_m,
+                    speed_m_s: *speed_m_s,
+                },
                 MissionAction::Takeoff {
                     height_m,
                     duration_s,
@@ -295,6 +337,36 @@ pub fn validate_command(cmd: &CommandKind) -> Result<(), String> {
                 _ => Ok(()),
             }
         }
+        CommandKind::Formation { .. } => match formation_request(cmd) {
+            Some(req) => FormationMission::validate(&req),
+            None => Err("formation: not a formation command".into()),
+        },
+    }
+}
+
+/// The formation fields of a [`CommandKind::Formation`].
+fn formation_request(cmd: &CommandKind) -> Option<FormationRequest> {
+    match cmd {
+        CommandKind::Formation {
+            shape,
+            scale_m,
+            center_m,
+            yaw_rad,
+            aspect,
+            leaders,
+            path_to_m,
+            speed_m_s,
+        } => Some(FormationRequest {
+            shape: *shape,
+            scale_m: *scale_m,
+            center_m: *center_m,
+            yaw_rad: *yaw_rad,
+            aspect: *aspect,
+            leaders: leaders.clone(),
+            path_to_m: *path_to_m,
+            speed_m_s: *speed_m_s,
+        }),
+        _ => None,
     }
 }
 
@@ -354,6 +426,7 @@ impl Onboard {
             last_estimate: None,
             p_var: Vector3::zeros(),
             rejected_commands: 0,
+            formation: FormationMission::new(entry.id, FormationConfig::default())?,
         })
     }
 
@@ -377,6 +450,15 @@ impl Onboard {
     /// The supervisor's mode.
     pub fn control_mode(&self) -> ControlMode {
         self.control_mode
+    }
+
+    /// The formation mode (the node feeds it neighbour messages).
+    pub fn formation_mut(&mut self) -> &mut FormationMission {
+        &mut self.formation
+    }
+
+    pub fn formation(&self) -> &FormationMission {
+        &self.formation
     }
 
     pub fn rejected_commands(&self) -> u64 {
@@ -517,6 +599,13 @@ impl Onboard {
     /// Apply every queued command due at `t`.
     fn run_queue(&mut self, t: f64) {
         while self.queue.first().is_some_and(|(at, _)| *at <= t + 1e-9) {
+            // a formation waits for a running takeoff to finish (an agent
+            // started late gets both at once and must leave the ground first)
+            if self.mode == Mode::Takeoff
+                && matches!(self.queue[0].1, CommandKind::Formation { .. })
+            {
+                break;
+            }
             let (_, cmd) = self.queue.remove(0);
             self.apply(cmd, t);
         }
@@ -540,6 +629,9 @@ impl Onboard {
 
     fn apply(&mut self, cmd: CommandKind, t: f64) {
         let airborne = self.mode != Mode::Landed;
+        if self.mode == Mode::Formation && !matches!(cmd, CommandKind::Formation { .. }) {
+            self.formation.stop();
+        }
         let (p0, yaw0) = self.anchor(t);
         match cmd {
             CommandKind::Takeoff {
@@ -658,6 +750,21 @@ impl Onboard {
                     }
                 }
             }
+            CommandKind::Formation { .. } => {
+                let started = formation_request(&cmd)
+                    .ok_or_else(|| "not a formation command".to_string())
+                    .and_then(|req| self.formation.start(t, &req));
+                match started {
+                    Ok(()) => {
+                        self.reference = Reference::Hold(FlatOutputs::hold(p0, yaw0));
+                        self.mode = Mode::Formation;
+                    }
+                    Err(e) => {
+                        self.rejected_commands += 1;
+                        tracing::warn!(id = self.id, reason = %e, "formation command rejected");
+                    }
+                }
+            }
         }
     }
 
@@ -702,7 +809,17 @@ impl Onboard {
         self.supervise_health(t);
         self.run_queue(t);
         self.advance_mode(t);
-        let reference = self.reference.eval(t);
+        let mut neighbour = None;
+        let reference = match (self.mode, &self.last_estimate) {
+            (Mode::Formation, Some(est)) if est.is_finite() => {
+                let (r, msg) = self.formation.tick(t, est.p, est.v);
+                neighbour = msg;
+                // a later command (hover, land) starts from here
+                self.reference = Reference::Hold(FlatOutputs::hold(est.p, r.yaw));
+                Some(r)
+            }
+            _ => self.reference.eval(t),
+        };
         let speeds = match &self.last_estimate {
             Some(est) if est.is_finite() && self.mode != Mode::Landed => {
                 let (out, mode) = self.supervisor.update(est, reference.as_ref(), frame.dt);
@@ -743,6 +860,7 @@ impl Onboard {
             },
             telemetry,
             state,
+            neighbour,
         }
     }
 

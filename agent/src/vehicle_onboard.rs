@@ -4,6 +4,7 @@
 //! frame with one [`TickOutput`].
 
 use crate::estimation::FilterStats;
+use crate::formation_mission::FormationMission;
 use crate::ground_onboard::GroundOnboard;
 use crate::onboard::{Onboard, TickOutput};
 use swarm_core::scenario::{Scenario, VehicleEntry};
@@ -51,6 +52,22 @@ impl VehicleOnboard {
         match self {
             Self::Multirotor(o) => o.command(at_t, cmd),
             Self::Ground(o) => o.command(at_t, cmd),
+        }
+    }
+
+    /// The formation behaviour (multirotors only; ground robots keep to
+    /// their strategy and take no part in formations).
+    pub fn formation(&self) -> Option<&FormationMission> {
+        match self {
+            Self::Multirotor(o) => Some(o.formation()),
+            Self::Ground(_) => None,
+        }
+    }
+
+    pub fn formation_mut(&mut self) -> Option<&mut FormationMission> {
+        match self {
+            Self::Multirotor(o) => Some(o.formation_mut()),
+            Self::Ground(_) => None,
         }
     }
 }

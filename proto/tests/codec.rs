@@ -133,6 +133,16 @@ fn commands() -> Vec<AgentCommand> {
             max_thrust_fraction: Some(0.8),
             refine_times: true,
         },
+        CommandKind::Formation {
+            shape: swarm_proto::operator::FormationShape::Ellipse,
+            scale_m: 2.5,
+            center_m: [0.0, 0.0, 1.0],
+            yaw_rad: 0.1,
+            aspect: 0.6,
+            leaders: vec![0, 3],
+            path_to_m: Some([10.0, 0.0, 1.0]),
+            speed_m_s: 1.0,
+        },
     ]
     .into_iter()
     .map(|command| AgentCommand {

@@ -507,6 +507,7 @@ mod tests {
             q_wxyz: None,
             rpy_rad: None,
             w_rad_s: [0.0; 3],
+            spawn: true,
         }
     }
 

@@ -10,6 +10,7 @@
 
 use crate::ground_world::{self, GroundWorld};
 use crate::lockstep::Barrier;
+use crate::multirotor::MultirotorState;
 use crate::scoring::Scorer;
 use crate::sensors::SensorSuite;
 use crate::world::{initial_state, Event as WorldEvent, World};
@@ -21,7 +22,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use swarm_core::scenario::{EstimatorKind, Scenario};
 use swarm_core::so3;
-use swarm_core::vehicle::{default_vehicle_dir, VehicleSpec};
+use swarm_core::vehicle::{default_vehicle_dir, MultirotorParams, VehicleSpec};
 use swarm_net::NetArgs;
 use swarm_proto::agent_to_plant::{ActuatorCommand, AgentToPlant, Telemetry};
 use swarm_proto::plant::{AgentReport, Clock, EventKind, PlantEvent, PlantReport, PlantRequest};
@@ -113,6 +114,10 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
     let mut world = World::from_config(&sim, &scenario.world);
     let faults = scenario.faults.clone();
     let mut vehicles: BTreeMap<u32, Vehicle> = BTreeMap::new();
+    // where a vehicle (re-)enters the world when its agent joins after a
+    // `spawn = false` or a departure: its scenario start, at rest
+    let mut late_bodies: BTreeMap<u32, (MultirotorParams, MultirotorState)> = BTreeMap::new();
+    let initial_agents = scenario.vehicles.iter().filter(|v| v.spawn).count();
     let specs = scenario
         .vehicles
         .iter()
@@ -126,6 +131,12 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
         let params = match spec {
             VehicleSpec::Multirotor(m) => m,
             VehicleSpec::DiffDrive(d) => {
+                if !entry.spawn {
+                    bail!(
+                        "vehicle {}: ground robots cannot join late (spawn = false)",
+                        entry.id
+                    );
+                }
                 let name = d.name.clone();
                 ground
                     .add(entry, d, sim.seed)
@@ -150,9 +161,13 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
             }
         };
         let state = initial_state(entry, &params);
-        world
-            .add(entry.id, params.clone(), state)
-            .with_context(|| format!("adding vehicle {}", entry.id))?;
+        // vehicles with `spawn = false` enter the world when their agent joins
+        if entry.spawn {
+            world
+                .add(entry.id, params.clone(), state)
+                .with_context(|| format!("adding vehicle {}", entry.id))?;
+        }
+        late_bodies.insert(entry.id, (params.clone(), state));
         vehicles.insert(
             entry.id,
             Vehicle {
@@ -305,6 +320,15 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
                                 } else if barrier
                                     .join(j.id, ground_world::idle_command(ground.contains(j.id)))
                                 {
+                                    if world.body(j.id).is_none() {
+                                        if let Some((params, state)) = late_bodies.get(&j.id) {
+                                            if let Err(e) =
+                                                world.add(j.id, params.clone(), *state)
+                                            {
+                                                tracing::warn!(id = j.id, error = %e, "cannot add the vehicle");
+                                            }
+                                        }
+                                    }
                                     tracing::info!(id = j.id, tick, "agent joined");
                                     publish_event(
                                         &events_pub,
@@ -393,7 +417,7 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
 
     // Start-up: wait until every scenario agent has joined.
     loop {
-        let expected = vehicles.len();
+        let expected = initial_agents;
         if barrier.len() >= expected {
             break;
         }
