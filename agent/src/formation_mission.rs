@@ -37,6 +37,8 @@ pub struct FormationRequest {
     pub center_m: [f64; 3],
     pub yaw_rad: f64,
     pub aspect: f64,
+    /// Rounded rectangle: corner radius over `scale_m`.
+    pub corner: f64,
     pub leaders: Vec<u32>,
     pub path_to_m: Option<[f64; 3]>,
     pub speed_m_s: f64,
@@ -54,7 +56,7 @@ pub struct FormationMission {
     neighbours_used: usize,
 }
 
-fn shape_of(s: FormationShape, aspect: f64) -> Shape {
+fn shape_of(s: FormationShape, aspect: f64, corner: f64) -> Shape {
     match s {
         FormationShape::Circle => Shape::Circle,
         FormationShape::Ellipse => Shape::Ellipse { aspect },
@@ -62,6 +64,7 @@ fn shape_of(s: FormationShape, aspect: f64) -> Shape {
         FormationShape::Square => Shape::Square,
         FormationShape::Hexagon => Shape::Hexagon,
         FormationShape::Sphere => Shape::Sphere,
+        FormationShape::RoundedRectangle => Shape::RoundedRectangle { aspect, corner },
     }
 }
 
@@ -150,7 +153,7 @@ impl FormationMission {
     /// Check a request without applying it.
     pub fn validate(req: &FormationRequest) -> Result<(), String> {
         let f = Formation::new(
-            shape_of(req.shape, req.aspect),
+            shape_of(req.shape, req.aspect, req.corner),
             Vector3::from(req.center_m),
             req.scale_m,
             req.yaw_rad,
@@ -173,7 +176,7 @@ impl FormationMission {
         Self::validate(req)?;
         let center = Vector3::from(req.center_m);
         let f = Formation::new(
-            shape_of(req.shape, req.aspect),
+            shape_of(req.shape, req.aspect, req.corner),
             center,
             req.scale_m,
             req.yaw_rad,

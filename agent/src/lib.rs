@@ -17,5 +17,6 @@ pub mod ground_onboard;
 pub mod node;
 pub mod onboard;
 pub mod planning;
+pub mod rapid_response;
 pub mod reference;
 pub mod vehicle_onboard;

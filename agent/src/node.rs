@@ -77,6 +77,8 @@ struct NeighbourInbox {
 enum Input {
     Command(String, Vec<u8>),
     PlantAlive(bool),
+    CoordinatorAlive(bool),
+    Incident(String, Vec<u8>),
     /// The first sensor frame was answered (stop sending `join`).
     Joined,
     /// The robot is now in this cell: subscribe to the cells around it.
@@ -157,6 +159,29 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         })
         .await
         .map_err(|e| anyhow!("watching plant liveliness: {e}"))?;
+    let t4 = tx.clone();
+    let _coordinator_alive = session
+        .liveliness()
+        .declare_subscriber(keys.coordinator_alive())
+        .history(true)
+        .callback(move |s| {
+            let _ = t4.send(Input::CoordinatorAlive(s.kind() == SampleKind::Put));
+        })
+        .await
+        .map_err(|e| anyhow!("watching coordinator liveliness: {e}"))?;
+    let (t5, incident_key) = (tx.clone(), keys.incident());
+    let k5 = incident_key.clone();
+    let _incidents = session
+        .declare_subscriber(&incident_key)
+        .callback(move |s| {
+            let _ = t5.send(Input::Incident(
+                k5.clone(),
+                s.payload().to_bytes().into_owned(),
+            ));
+        })
+        .await
+        .map_err(|e| anyhow!("subscribing {incident_key}: {e}"))?;
+    let mut coordinator_alive = false;
 
     let actuators = session
         .declare_publisher(keys.agent_actuators(args.id))
@@ -364,6 +389,16 @@ pub async fn run(args: AgentArgs) -> Result<()> {
                         if let Some(cmd) = g.stats.decode::<AgentCommand>(&key, &bytes) {
                             if let Err(e) = g.onboard.command(cmd.at_t, cmd.command) {
                                 tracing::warn!(key, reason = %e, "command rejected");
+                            }
+                        }
+                    }
+                    Input::CoordinatorAlive(alive) => coordinator_alive = alive,
+                    Input::Incident(key, bytes) => {
+                        let Ok(mut g) = tick.lock() else { break };
+                        if let Some(inc) = g.stats.decode::<swarm_proto::operator::Incident>(&key, &bytes) {
+                            match g.onboard.incident(&inc, coordinator_alive) {
+                                Ok(()) => tracing::info!(coordinator_alive, p = ?inc.p_m, "incident received"),
+                                Err(e) => tracing::warn!(reason = %e, "incident not answered"),
                             }
                         }
                     }

@@ -15,6 +15,7 @@ use crate::estimation::{FilterStats, Health};
 use crate::formation::FormationConfig;
 use crate::formation_mission::{FormationMission, FormationRequest};
 use crate::planning::fly::{plan_from_reference, FlyOptions};
+use crate::rapid_response::RapidResponse;
 use crate::reference::{Periodic, Reference};
 use nalgebra::Vector3;
 use swarm_core::scenario::{
@@ -125,6 +126,7 @@ pub struct Onboard {
     p_var: Vector3<f64>,
     rejected_commands: u64,
     formation: FormationMission,
+    rapid: RapidResponse,
 }
 
 /// A queued mission step as an operator command for this agent, with
@@ -146,6 +148,7 @@ pub fn mission_commands(scenario: &Scenario, entry: &VehicleEntry) -> Vec<(f64, 
             let cmd = match &m.action {
                 // run by the launcher (CAPT dispatch, process control)
                 MissionAction::Capt { .. }
+                | MissionAction::Incident { .. }
                 | MissionAction::KillAgents { .. }
                 | MissionAction::StartAgents { .. } => return None,
                 MissionAction::Formation {
@@ -154,6 +157,7 @@ pub fn mission_commands(scenario: &Scenario, entry: &VehicleEntry) -> Vec<(f64, 
                     center_m,
                     yaw_rad,
                     aspect,
+                    corner,
                     leaders,
                     path_to_m,
                     speed_m_s,
@@ -165,11 +169,13 @@ pub fn mission_commands(scenario: &Scenario, entry: &VehicleEntry) -> Vec<(f64, 
                         FormationShapeName::Square => FormationShape::Square,
                         FormationShapeName::Hexagon => FormationShape::Hexagon,
                         FormationShapeName::Sphere => FormationShape::Sphere,
+                        FormationShapeName::RoundedRectangle => FormationShape::RoundedRectangle,
                     },
                     scale_m: *scale_m,
                     center_m: *center_m,
                     yaw_rad: *yaw_rad,
                     aspect: *aspect,
+                    corner: *corner,
                     leaders: leaders.clone(),
                     path_to_m: *path_to_m,
                     speed_m_s: *speed_m_s,
@@ -353,6 +359,7 @@ fn formation_request(cmd: &CommandKind) -> Option<FormationRequest> {
             center_m,
             yaw_rad,
             aspect,
+            corner,
             leaders,
             path_to_m,
             speed_m_s,
@@ -362,6 +369,7 @@ fn formation_request(cmd: &CommandKind) -> Option<FormationRequest> {
             center_m: *center_m,
             yaw_rad: *yaw_rad,
             aspect: *aspect,
+            corner: *corner,
             leaders: leaders.clone(),
             path_to_m: *path_to_m,
             speed_m_s: *speed_m_s,
@@ -427,6 +435,7 @@ impl Onboard {
             p_var: Vector3::zeros(),
             rejected_commands: 0,
             formation: FormationMission::new(entry.id, FormationConfig::default())?,
+            rapid: RapidResponse::default(),
         })
     }
 
@@ -470,6 +479,10 @@ impl Onboard {
         if let Err(e) = validate_command(&cmd) {
             self.rejected_commands += 1;
             return Err(e);
+        }
+        if matches!(cmd, CommandKind::FollowTrajectory { .. }) {
+            // the coordinator's answer to a pending incident
+            self.rapid.on_assignment();
         }
         let at = at_t.unwrap_or(f64::NEG_INFINITY);
         let pos = self.queue.partition_point(|(t, _)| *t <= at);
@@ -593,6 +606,42 @@ impl Onboard {
                 self.mode = Mode::Hover;
             }
             _ => {}
+        }
+    }
+
+    /// An incident report (rapid response): answered by the coordinator's
+    /// CAPT line when it is up, else (or if no line comes) by the local
+    /// stand-off formation; see [`crate::rapid_response`].
+    pub fn incident(
+        &mut self,
+        inc: &swarm_proto::operator::Incident,
+        coordinator_alive: bool,
+    ) -> Result<(), String> {
+        if !matches!(
+            self.mode,
+            Mode::Hover | Mode::Track | Mode::Formation | Mode::Takeoff
+        ) {
+            return Err(format!("incident ignored in mode {}", self.mode.as_str()));
+        }
+        self.rapid.on_incident(inc, self.id, coordinator_alive)
+    }
+
+    /// Incidents answered (local rules, coordinator).
+    pub fn incidents_answered(&self) -> (u32, u32) {
+        (self.rapid.local, self.rapid.by_coordinator)
+    }
+
+    fn respond_to_incident(&mut self, t: f64) {
+        if self.mode == Mode::Takeoff {
+            return; // finish the takeoff first
+        }
+        if let Some(cmd) = self.rapid.poll(t) {
+            tracing::info!(
+                id = self.id,
+                t,
+                "incident: flying the stand-off positions on the local rules"
+            );
+            self.apply(cmd, t);
         }
     }
 
@@ -808,6 +857,7 @@ impl Onboard {
         self.update_estimate(frame);
         self.supervise_health(t);
         self.run_queue(t);
+        self.respond_to_incident(t);
         self.advance_mode(t);
         let mut neighbour = None;
         let reference = match (self.mode, &self.last_estimate) {

@@ -55,6 +55,18 @@ impl VehicleOnboard {
         }
     }
 
+    /// An incident report (multirotors only).
+    pub fn incident(
+        &mut self,
+        inc: &swarm_proto::operator::Incident,
+        coordinator_alive: bool,
+    ) -> Result<(), String> {
+        match self {
+            Self::Multirotor(o) => o.incident(inc, coordinator_alive),
+            Self::Ground(_) => Err("ground robots do not answer incidents".into()),
+        }
+    }
+
     /// The formation behaviour (multirotors only; ground robots keep to
     /// their strategy and take no part in formations).
     pub fn formation(&self) -> Option<&FormationMission> {

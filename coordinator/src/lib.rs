@@ -8,4 +8,8 @@ pub mod capt;
 pub mod query;
 
 #[cfg(feature = "runtime")]
+pub mod dispatch;
+#[cfg(feature = "runtime")]
+pub mod incident;
+#[cfg(feature = "runtime")]
 pub mod service;

@@ -140,6 +140,7 @@ pub async fn run(args: CoordinatorArgs) -> Result<()> {
         })
         .await
         .map_err(|e| anyhow!("declaring {health_key}: {e}"))?;
+    let _incidents = crate::incident::serve(session.clone(), keys.clone()).await?;
     let _token = session
         .liveliness()
         .declare_token(keys.coordinator_alive())

@@ -4,12 +4,14 @@
 //!   (hat/vee, exponential and logarithm maps, the contract's scalar-first
 //!   quaternion order).
 //! * [`vehicle`] — vehicle description files (TOML, SI units in key names).
+//! * [`formation_shapes`] — formation shapes and their slots for `n` robots.
 //!
 //! Nothing here does I/O except the explicit `load` functions that read a
 //! file the caller names.
 
 pub mod diff_drive;
 pub mod faults;
+pub mod formation_shapes;
 pub mod scenario;
 pub mod so3;
 pub mod vehicle;

@@ -517,9 +517,12 @@ pub enum MissionAction {
         center_m: [f64; 3],
         #[serde(default)]
         yaw_rad: f64,
-        /// Ellipse: y semi-axis over x semi-axis.
+        /// Ellipse and rounded rectangle: y semi-axis (half side) over x.
         #[serde(default = "default_aspect")]
         aspect: f64,
+        /// Rounded rectangle: corner radius over `scale_m`.
+        #[serde(default)]
+        corner: f64,
         #[serde(default)]
         leaders: Vec<u32>,
         #[serde(default)]
@@ -537,6 +540,38 @@ pub enum MissionAction {
     StartAgents {
         ids: Vec<u32>,
     },
+    /// Executed by the launcher: an operator's incident report at `p_m`
+    /// (rapid response). The building is the world box nearest to `p_m`;
+    /// the swarm takes positions `standoff_m` from its walls at
+    /// `altitude_m` (by the coordinator's CAPT when it is up, else on the
+    /// local rules). `agents` is ignored.
+    Incident {
+        p_m: [f64; 3],
+        standoff_m: f64,
+        altitude_m: f64,
+        /// Robot radius for the CAPT separation guarantee, m.
+        #[serde(default = "default_incident_radius")]
+        radius_m: f64,
+    },
+}
+
+fn default_incident_radius() -> f64 {
+    0.15
+}
+
+impl WorldConfig {
+    /// The box nearest to `p` (Euclidean distance to the box; 0 inside).
+    pub fn nearest_box(&self, p: [f64; 3]) -> Option<&WorldBox> {
+        let dist = |b: &WorldBox| {
+            (0..3)
+                .map(|k| {
+                    let d = (b.min_m[k] - p[k]).max(p[k] - b.max_m[k]).max(0.0);
+                    d * d
+                })
+                .sum::<f64>()
+        };
+        self.boxes.iter().min_by(|a, b| dist(a).total_cmp(&dist(b)))
+    }
 }
 
 /// Shape names of [`MissionAction::Formation`].
@@ -549,6 +584,7 @@ pub enum FormationShapeName {
     Square,
     Hexagon,
     Sphere,
+    RoundedRectangle,
 }
 
 fn default_aspect() -> f64 {
@@ -853,6 +889,40 @@ impl Scenario {
                 | MissionAction::StartAgents { ids: list } => {
                     if let Some(x) = list.iter().find(|x| !ids.contains(x)) {
                         return bad(format!("mission[{i}] names unknown vehicle {x}"));
+                    }
+                }
+                MissionAction::Incident {
+                    p_m,
+                    standoff_m,
+                    altitude_m,
+                    radius_m,
+                } => {
+                    let Some(b) = self.world.nearest_box(*p_m) else {
+                        return bad(format!(
+                            "mission[{i}] (incident): the scenario has no world box (building)"
+                        ));
+                    };
+                    if !(p_m.iter().all(|x| x.is_finite())
+                        && radius_m.is_finite()
+                        && *radius_m > 0.0)
+                    {
+                        return bad(format!(
+                            "mission[{i}] (incident): p_m must be finite and radius_m > 0"
+                        ));
+                    }
+                    if let Err(e) = crate::formation_shapes::standoff(
+                        b.min_m,
+                        b.max_m,
+                        *standoff_m,
+                        *altitude_m,
+                    ) {
+                        return bad(format!("mission[{i}] (incident): {e}"));
+                    }
+                    if *altitude_m <= b.max_m[2] {
+                        return bad(format!(
+                            "mission[{i}] (incident): altitude_m {altitude_m} must be above the building's roof ({} m): the paths to the positions are straight",
+                            b.max_m[2]
+                        ));
                     }
                 }
                 MissionAction::Formation {

@@ -1,9 +1,10 @@
 //! `swarm bench formation`: neighbour traffic of the formation behaviour at
 //! constant density, local cells vs all-to-all.
 //!
-//! For each swarm size `N` a scenario puts `N` crazyflies on a 1 m grid,
-//! takes them off and flies a circle of `N · 0.8 m` perimeter (the density
-//! along the formation stays constant). It runs twice: agents subscribed to
+//! For each swarm size `N` a scenario puts `N` crazyflies in the air on a
+//! circle of `N · 0.8 m` perimeter (so the density along the formation is
+//! the same for every `N`), half a slot away from the circle formation's
+//! slots, and commands that circle. It runs twice: agents subscribed to
 //! the 27 cells around them (the design), and to every cell
 //! (`swarm-agent --neighbour-keys all`). Each agent logs at exit how many
 //! neighbour messages it received, how long it was in formation mode
@@ -19,18 +20,21 @@ use swarm_net::NetArgs;
 const SLOT_SPACING_M: f64 = 0.8;
 
 fn scenario(n: usize, duration_s: f64, dir: &Path) -> Result<PathBuf> {
-    let cols = (n as f64).sqrt().ceil() as usize;
-    let half = (cols as f64 - 1.0) / 2.0;
     let r = (n as f64 * SLOT_SPACING_M / std::f64::consts::TAU).max(1.0);
-    let text = format!(
+    let mut text = format!(
         "name = \"bench-formation-{n}\"\nduration_s = {duration_s}\n[sim]\naero = false\n\
-         [[groups]]\ncount = {n}\nvehicle = \"crazyflie\"\nspacing_m = 1.0\ncolumns = {cols}\n\
-         origin_m = [{o}, {o}, 0.0]\n\
-         [[mission]]\nat_s = 0.1\naction = {{ type = \"takeoff\", height_m = 1.0, duration_s = 1.5 }}\n\
-         [[mission]]\nat_s = 2.0\naction = {{ type = \"formation\", shape = \"circle\", scale_m = {r}, \
-         center_m = [0.0, 0.0, 1.0], leaders = [0] }}\n",
-        o = -half
+         [[mission]]\nat_s = 1.0\naction = {{ type = \"formation\", shape = \"circle\", scale_m = {r}, \
+         center_m = [0.0, 0.0, 1.0], leaders = [0] }}\n"
     );
+    // airborne starts (hover at z = 1 m), half a slot off the slots
+    for k in 0..n {
+        let th = std::f64::consts::TAU * (k as f64 + 0.5) / n as f64;
+        text.push_str(&format!(
+            "[[vehicles]]\nid = {k}\nvehicle = \"crazyflie\"\np = [{:.4}, {:.4}, 1.0]\n",
+            r * th.cos(),
+            r * th.sin()
+        ));
+    }
     let path = dir.join(format!("bench-formation-{n}.toml"));
     std::fs::write(&path, text)?;
     Ok(path)
@@ -65,7 +69,7 @@ pub struct FormationBench {
 
 pub async fn formation(b: FormationBench) -> Result<String> {
     if !(b.duration_s.is_finite() && b.duration_s > 3.0) {
-        bail!("--duration must exceed 3 s (the formation starts at 2 s)");
+        bail!("--duration must exceed 3 s (the formation starts at 1 s)");
     }
     let dir = std::env::temp_dir().join(format!("swarm-bench-formation-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;

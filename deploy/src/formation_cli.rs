@@ -11,7 +11,7 @@ use swarm_proto::{encode, SCHEMA_VERSION};
 pub struct FormationArgs {
     #[command(flatten)]
     pub net: NetArgs,
-    /// circle, ellipse, line, square, hexagon or sphere.
+    /// circle, ellipse, line, square, hexagon, sphere or rounded_rectangle.
     pub shape: FormationShape,
     /// Size of the shape, m (radius, half side, circumradius, half length).
     #[arg(long, default_value_t = 2.0)]
@@ -22,9 +22,12 @@ pub struct FormationArgs {
     /// Rotation of the shape about z, rad.
     #[arg(long, default_value_t = 0.0)]
     pub yaw: f64,
-    /// Ellipse: y semi-axis over x semi-axis.
+    /// Ellipse and rounded rectangle: y semi-axis (half side) over x.
     #[arg(long, default_value_t = 0.5)]
     pub aspect: f64,
+    /// Rounded rectangle: corner radius over the scale, in [0, min(1, aspect)].
+    #[arg(long, default_value_t = 0.0)]
+    pub corner: f64,
     /// Leader ids, comma separated (none: keep the current roles).
     #[arg(long, value_delimiter = ',')]
     pub leaders: Vec<u32>,
@@ -54,6 +57,9 @@ pub fn command_of(a: &FormationArgs) -> Result<CommandKind> {
     if !(a.speed.is_finite() && a.speed > 0.0) {
         bail!("--speed must be > 0, got {}", a.speed);
     }
+    if !(a.corner.is_finite() && a.corner >= 0.0 && a.corner <= a.aspect.min(1.0)) {
+        bail!("--corner must be in [0, min(1, aspect)], got {}", a.corner);
+    }
     if !a.yaw.is_finite() {
         bail!("--yaw must be finite");
     }
@@ -63,6 +69,7 @@ pub fn command_of(a: &FormationArgs) -> Result<CommandKind> {
         center_m: xyz(&a.center, "--center")?,
         yaw_rad: a.yaw,
         aspect: a.aspect,
+        corner: a.corner,
         leaders: a.leaders.clone(),
         path_to_m: a
             .path_to

@@ -40,6 +40,7 @@ pub struct RunOptions {
 enum ProcStep {
     Kill(Vec<u32>),
     Start(Vec<u32>),
+    Incident(swarm_proto::operator::Incident),
 }
 
 /// A finished run.
@@ -128,7 +129,7 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
             } => Some((
                 m.at_s,
                 DispatchRequest {
-                    goals: goals_m.clone(),
+                    goals: capt_dispatch::Goals::Fixed(goals_m.clone()),
                     radius_m: *radius_m,
                     v_max_m_s: *v_max_m_s,
                     lead_s: *lead_s,
@@ -147,6 +148,25 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
         .filter_map(|m| match &m.action {
             MissionAction::KillAgents { ids } => Some((m.at_s, ProcStep::Kill(ids.clone()))),
             MissionAction::StartAgents { ids } => Some((m.at_s, ProcStep::Start(ids.clone()))),
+            MissionAction::Incident {
+                p_m,
+                standoff_m,
+                altitude_m,
+                radius_m,
+            } => scenario.world.nearest_box(*p_m).map(|b| {
+                (
+                    m.at_s,
+                    ProcStep::Incident(swarm_proto::operator::Incident {
+                        schema: swarm_proto::SCHEMA_VERSION,
+                        p_m: *p_m,
+                        building_min_m: b.min_m,
+                        building_max_m: b.max_m,
+                        standoff_m: *standoff_m,
+                        altitude_m: *altitude_m,
+                        radius_m: *radius_m,
+                    }),
+                )
+            }),
             _ => None,
         })
         .collect();
@@ -368,6 +388,18 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
                         fleet.push(spawn_agent(id, log)?);
                     }
                     eprintln!("  t = {at:.2} s: started agents by scenario step");
+                }
+                ProcStep::Incident(inc) => {
+                    let key = keys.incident();
+                    let bytes = swarm_proto::encode(&inc)?;
+                    session
+                        .put(&key, bytes)
+                        .await
+                        .map_err(|e| anyhow!("publishing the incident on {key}: {e}"))?;
+                    eprintln!(
+                        "  t = {at:.2} s: incident at {:?} published (building {:?}–{:?})",
+                        inc.p_m, inc.building_min_m, inc.building_max_m
+                    );
                 }
             }
         }

@@ -6,6 +6,7 @@ mod binaries;
 mod capt_dispatch;
 mod children;
 mod formation_cli;
+mod incident_cli;
 mod launcher;
 mod plan;
 mod plot;
@@ -91,6 +92,9 @@ enum Cmd {
     /// Put every agent of a running swarm into a formation (anonymous,
     /// neighbour-relative; leaders carry the absolute pose).
     Formation(formation_cli::FormationArgs),
+    /// Report an incident next to a building: the swarm takes positions
+    /// around it (CAPT by the coordinator when up, else the local rules).
+    Incident(incident_cli::IncidentArgs),
     /// Ask the coordinator (CAPT or health) and print the reply as JSON.
     Query {
         #[command(subcommand)]
@@ -172,7 +176,7 @@ enum BenchCmd {
         /// Swarm sizes, comma separated.
         #[arg(long, default_value = "16,32,64", value_delimiter = ',')]
         agents: Vec<usize>,
-        /// Simulated seconds per run (the formation starts at 2 s).
+        /// Simulated seconds per run (the formation starts at 1 s).
         #[arg(long, default_value_t = 6.0)]
         duration: f64,
         #[arg(long, default_value = "runs")]
@@ -300,6 +304,11 @@ fn main() {
                 println!("{}", query::health(&operator_net(net), timeout_of(timeout)?).await?);
                 Ok(true)
             }
+            Cmd::Incident(args) => {
+                let net = operator_net(args.net.clone());
+                println!("{}", incident_cli::send(&net, &args).await?);
+                Ok(true)
+            }
             Cmd::Formation(args) => {
                 let net = operator_net(args.net.clone());
                 println!("{}", formation_cli::send(&net, &args).await?);
@@ -323,7 +332,7 @@ fn main() {
                     &keys,
                     &cache,
                     &capt_dispatch::DispatchRequest {
-                        goals,
+                        goals: capt_dispatch::Goals::Fixed(goals),
                         radius_m: radius,
                         v_max_m_s: v_max,
                         lead_s: lead,

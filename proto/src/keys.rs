@@ -187,6 +187,12 @@ impl Keys {
         format!("swarm/{}/coordinator/capt", self.ns)
     }
 
+    /// `swarm/{ns}/incident` — an operator's incident report (rapid
+    /// response): [`crate::operator::Incident`].
+    pub fn incident(&self) -> String {
+        format!("swarm/{}/incident", self.ns)
+    }
+
     /// `swarm/{ns}/coordinator/health` — health queryable.
     pub fn coordinator_health(&self) -> String {
         format!("swarm/{}/coordinator/health", self.ns)
@@ -268,6 +274,7 @@ mod tests {
             ("control", k.plant_control()),
             ("capt", k.coordinator_capt()),
             ("health", k.coordinator_health()),
+            ("incident", k.incident()),
             ("ping", k.bench_ping()),
             ("pong", k.bench_pong()),
             ("cell", k.cell_state(CellIndex { i: 3, j: -1, k: 0 })),

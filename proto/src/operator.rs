@@ -84,9 +84,13 @@ pub enum CommandKind {
         /// Rotation of the shape about world z, rad.
         #[serde(default)]
         yaw_rad: f64,
-        /// Ellipse only: y semi-axis over x semi-axis.
+        /// Ellipse and rounded rectangle: y semi-axis (half side) over x.
         #[serde(default = "default_aspect")]
         aspect: f64,
+        /// Rounded rectangle only: corner radius over `scale_m`, in
+        /// `[0, min(1, aspect)]`.
+        #[serde(default)]
+        corner: f64,
         /// Ids of the leaders (empty: keep the current roles).
         #[serde(default)]
         leaders: Vec<u32>,
@@ -129,6 +133,9 @@ pub enum FormationShape {
     Hexagon,
     /// 3-D shell (sphere).
     Sphere,
+    /// Rectangle (half sides `scale_m`, `aspect · scale_m`) with rounded
+    /// corners (radius `corner · scale_m`).
+    RoundedRectangle,
 }
 
 impl std::str::FromStr for FormationShape {
@@ -141,11 +148,37 @@ impl std::str::FromStr for FormationShape {
             "square" => Self::Square,
             "hexagon" => Self::Hexagon,
             "sphere" | "shell" => Self::Sphere,
+            "rounded_rectangle" => Self::RoundedRectangle,
             _ => {
                 return Err(format!(
-                    "unknown shape '{s}' (circle, ellipse, line, square, hexagon, sphere)"
+                    "unknown shape '{s}' (circle, ellipse, line, square, hexagon, sphere, rounded_rectangle)"
                 ))
             }
         })
     }
+}
+
+/// An incident report on `swarm/{ns}/incident` (the seed's rapid-response
+/// team, Quadcloud): the swarm takes positions around `building` at the
+/// horizontal stand-off distance `standoff_m`, at `altitude_m`. With the
+/// coordinator up, it assigns the positions by CAPT and sends each agent
+/// its synchronised line; without it (or if no line arrives within the
+/// agents' wait), every agent flies the stand-off formation on the local,
+/// anonymous rules (`docs/formation.md`, "Rapid response").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Incident {
+    pub schema: u16,
+    /// Where the incident was reported, world, m.
+    pub p_m: [f64; 3],
+    /// The building's box (a world box of the scenario), world, m.
+    pub building_min_m: [f64; 3],
+    pub building_max_m: [f64; 3],
+    /// Horizontal distance of the positions from the walls, m.
+    pub standoff_m: f64,
+    /// Altitude of the positions, m (above the roof line, so that the
+    /// straight paths to them clear the building).
+    pub altitude_m: f64,
+    /// Robot radius `R` for the CAPT separation guarantee, m.
+    pub radius_m: f64,
 }

@@ -139,6 +139,7 @@ fn commands() -> Vec<AgentCommand> {
             center_m: [0.0, 0.0, 1.0],
             yaw_rad: 0.1,
             aspect: 0.6,
+            corner: 0.0,
             leaders: vec![0, 3],
             path_to_m: Some([10.0, 0.0, 1.0]),
             speed_m_s: 1.0,

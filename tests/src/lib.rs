@@ -337,6 +337,7 @@ pub mod formation {
     use super::{Row, Telemetry};
     use nalgebra::Vector3;
     use std::collections::BTreeMap;
+    pub use swarm_agent::formation::shapes::standoff;
     pub use swarm_agent::formation::{Formation, Shape};
 
     /// How well a set of positions fits the slots of a formation.
@@ -423,8 +424,21 @@ pub mod formation {
         f: &Formation,
         center: impl Fn(f64) -> Vector3<f64>,
         n: usize,
+        window: (f64, f64),
+        hold_s: f64,
+    ) -> Option<(f64, Fit)> {
+        convergence_time_in(tel, f, center, n, window, hold_s, &["formation"])
+    }
+
+    /// [`convergence_time`] over the robots in any of `modes`.
+    pub fn convergence_time_in(
+        tel: &Telemetry,
+        f: &Formation,
+        center: impl Fn(f64) -> Vector3<f64>,
+        n: usize,
         (t0, t1): (f64, f64),
         hold_s: f64,
+        modes: &[&str],
     ) -> Option<(f64, Fit)> {
         let mut since: Option<(f64, Fit)> = None;
         for rows in snapshots(tel).values() {
@@ -434,7 +448,7 @@ pub mod formation {
             }
             let p: Vec<[f64; 3]> = rows
                 .iter()
-                .filter(|r| r.mode == "formation")
+                .filter(|r| modes.contains(&r.mode.as_str()))
                 .map(|r| r.p)
                 .collect();
             let mut g = *f;

@@ -1,0 +1,93 @@
+//! `swarm incident --at X,Y,Z (--scenario FILE | --building ...)`: publish
+//! an incident report on `swarm/{ns}/incident` (rapid response, the seed's
+//! Quadcloud). The coordinator, when up, dispatches CAPT lines to the
+//! stand-off positions; otherwise the agents fly them on the local rules.
+
+use anyhow::{anyhow, bail, Context, Result};
+use std::path::PathBuf;
+use swarm_core::scenario::Scenario;
+use swarm_net::NetArgs;
+use swarm_proto::operator::Incident;
+use swarm_proto::{encode, SCHEMA_VERSION};
+
+#[derive(clap::Args, Debug)]
+pub struct IncidentArgs {
+    #[command(flatten)]
+    pub net: NetArgs,
+    /// Where the incident is, `X,Y,Z`, m.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    pub at: Vec<f64>,
+    /// Take the building from this scenario: its world box nearest to `--at`.
+    #[arg(long, conflicts_with = "building")]
+    pub scenario: Option<PathBuf>,
+    /// The building's box `MINX,MINY,MINZ,MAXX,MAXY,MAXZ`, m.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    pub building: Option<Vec<f64>>,
+    /// Horizontal distance of the positions from the walls, m.
+    #[arg(long, default_value_t = 0.8)]
+    pub standoff: f64,
+    /// Altitude of the positions, m (above the roof).
+    #[arg(long, default_value_t = 1.6)]
+    pub altitude: f64,
+    /// Robot radius for the CAPT guarantee, m.
+    #[arg(long, default_value_t = 0.15)]
+    pub radius: f64,
+}
+
+/// The incident the arguments describe (checked as the responders will).
+pub fn incident_of(a: &IncidentArgs) -> Result<Incident> {
+    let p_m = match a.at.as_slice() {
+        [x, y, z] if a.at.iter().all(|v| v.is_finite()) => [*x, *y, *z],
+        _ => bail!("--at needs three finite numbers X,Y,Z"),
+    };
+    let (building_min_m, building_max_m) = match (&a.building, &a.scenario) {
+        (Some(b), _) => match b.as_slice() {
+            [a0, a1, a2, b0, b1, b2] => ([*a0, *a1, *a2], [*b0, *b1, *b2]),
+            _ => bail!("--building needs six numbers MINX,MINY,MINZ,MAXX,MAXY,MAXZ"),
+        },
+        (None, Some(path)) => {
+            let sc = Scenario::load(path)?;
+            let b = sc.world.nearest_box(p_m).ok_or_else(|| {
+                anyhow!("scenario {} has no world box (building)", path.display())
+            })?;
+            (b.min_m, b.max_m)
+        }
+        (None, None) => bail!("give the building: --scenario FILE or --building ..."),
+    };
+    let inc = Incident {
+        schema: SCHEMA_VERSION,
+        p_m,
+        building_min_m,
+        building_max_m,
+        standoff_m: a.standoff,
+        altitude_m: a.altitude,
+        radius_m: a.radius,
+    };
+    swarm_coordinator::incident::dispatch_request(&inc).map_err(|e| anyhow!("incident: {e}"))?;
+    if inc.altitude_m <= inc.building_max_m[2] {
+        bail!(
+            "--altitude {} must be above the roof ({} m)",
+            inc.altitude_m,
+            inc.building_max_m[2]
+        );
+    }
+    Ok(inc)
+}
+
+/// Publish the incident once; print it as JSON.
+pub async fn send(net: &NetArgs, a: &IncidentArgs) -> Result<String> {
+    let inc = incident_of(a)?;
+    let keys = net.keys()?;
+    let session = net.open("swarm-incident").await?;
+    let key = keys.incident();
+    let bytes = encode(&inc).context("encoding the incident")?;
+    session
+        .put(&key, bytes)
+        .await
+        .map_err(|e| anyhow!("publishing on {key}: {e}"))?;
+    // let the router forward it before the session closes
+    tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+    let _ = session.close().await;
+    eprintln!("incident published on {key}");
+    Ok(serde_json::to_string(&inc)?)
+}
