@@ -96,6 +96,8 @@ pub enum OnboardError {
     Estimation(#[from] crate::estimation::EstimationError),
     #[error("formation: {0}")]
     Formation(#[from] crate::formation::FormationConfigError),
+    #[error("scenario [formation] table: {0}")]
+    FormationTable(String),
 }
 
 /// What one tick produced.
@@ -378,6 +380,14 @@ fn formation_request(cmd: &CommandKind) -> Option<FormationRequest> {
     }
 }
 
+/// The scenario's `[formation]` table as a [`FormationConfig`] (defaults
+/// for the keys it leaves out).
+pub fn formation_config(scenario: &Scenario) -> Result<FormationConfig, OnboardError> {
+    use serde::Deserialize;
+    FormationConfig::deserialize(toml::Value::Table(scenario.formation.clone()))
+        .map_err(|e| OnboardError::FormationTable(e.to_string()))
+}
+
 impl Onboard {
     pub fn new(
         scenario: &Scenario,
@@ -434,7 +444,7 @@ impl Onboard {
             last_estimate: None,
             p_var: Vector3::zeros(),
             rejected_commands: 0,
-            formation: FormationMission::new(entry.id, FormationConfig::default())?,
+            formation: FormationMission::new(entry.id, formation_config(scenario)?)?,
             rapid: RapidResponse::default(),
         })
     }
@@ -920,5 +930,34 @@ impl Onboard {
 
     pub fn gains(&self) -> &Se3Gains {
         &self.gains
+    }
+}
+
+#[cfg(test)]
+mod formation_table_tests {
+    use super::*;
+    use std::path::Path;
+
+    fn scenario(extra: &str) -> Scenario {
+        let text = format!("name = \"t\"\nduration_s = 1.0\n{extra}\n[[vehicles]]\nid = 0\nvehicle = \"crazyflie\"\n");
+        Scenario::from_toml(&text, Path::new("t.toml")).unwrap()
+    }
+
+    #[test]
+    fn the_formation_table_sets_the_behaviour_parameters() {
+        let d = FormationConfig::default();
+        assert_eq!(formation_config(&scenario("")).unwrap(), d);
+        let c = formation_config(&scenario(
+            "[formation]\nsensing_range_m = 3.0\nrobot_radius_m = 0.2",
+        ))
+        .unwrap();
+        assert_eq!((c.sensing_range_m, c.robot_radius_m), (3.0, 0.2));
+        assert_eq!(c.v_max_mps, d.v_max_mps);
+    }
+
+    #[test]
+    fn an_unknown_formation_key_is_a_named_error() {
+        let e = formation_config(&scenario("[formation]\nsensing_range = 3.0")).unwrap_err();
+        assert!(e.to_string().contains("sensing_range"), "{e}");
     }
 }

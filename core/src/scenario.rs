@@ -657,6 +657,11 @@ pub struct Scenario {
     /// Differential-drive robots' tables, opponents and slip.
     #[serde(default)]
     pub ground: GroundConfig,
+    /// The formation behaviour's parameters (`[formation]`), read by the
+    /// agents as `agent::formation::FormationConfig` (unknown keys are an
+    /// error there); empty: its defaults.
+    #[serde(default, skip_serializing_if = "toml::Table::is_empty")]
+    pub formation: toml::Table,
 }
 
 impl Scenario {
