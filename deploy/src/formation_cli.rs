@@ -80,25 +80,31 @@ pub fn command_of(a: &FormationArgs) -> Result<CommandKind> {
     })
 }
 
+/// Open a session named `who`, put `bytes` on `key` once, and close it
+/// after the router has had time to forward the sample.
+pub async fn publish_once(net: &NetArgs, who: &str, key: &str, bytes: Vec<u8>) -> Result<()> {
+    let session = net.open(who).await?;
+    session
+        .put(key, bytes)
+        .await
+        .map_err(|e| anyhow!("publishing on {key}: {e}"))?;
+    // let the router forward it before the session closes
+    tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+    let _ = session.close().await;
+    Ok(())
+}
+
 /// Publish the command once on the broadcast key; print it as JSON.
 pub async fn send(net: &NetArgs, a: &FormationArgs) -> Result<String> {
     let command = command_of(a)?;
-    let keys = net.keys()?;
-    let session = net.open("swarm-formation").await?;
-    let key = keys.broadcast_command();
+    let key = net.keys()?.broadcast_command();
     let msg = AgentCommand {
         schema: SCHEMA_VERSION,
         at_t: None,
         command,
     };
     let bytes = encode(&msg).context("encoding the formation command")?;
-    session
-        .put(&key, bytes)
-        .await
-        .map_err(|e| anyhow!("publishing on {key}: {e}"))?;
-    // let the router forward it before the session closes
-    tokio::time::sleep(std::time::Duration::from_millis(200)).await;
-    let _ = session.close().await;
+    publish_once(net, "swarm-formation", &key, bytes).await?;
     eprintln!("formation command sent on {key}");
     Ok(serde_json::to_string(&msg)?)
 }

@@ -77,17 +77,54 @@ pub fn incident_of(a: &IncidentArgs) -> Result<Incident> {
 /// Publish the incident once; print it as JSON.
 pub async fn send(net: &NetArgs, a: &IncidentArgs) -> Result<String> {
     let inc = incident_of(a)?;
-    let keys = net.keys()?;
-    let session = net.open("swarm-incident").await?;
-    let key = keys.incident();
+    let key = net.keys()?.incident();
     let bytes = encode(&inc).context("encoding the incident")?;
-    session
-        .put(&key, bytes)
-        .await
-        .map_err(|e| anyhow!("publishing on {key}: {e}"))?;
-    // let the router forward it before the session closes
-    tokio::time::sleep(std::time::Duration::from_millis(200)).await;
-    let _ = session.close().await;
+    crate::formation_cli::publish_once(net, "swarm-incident", &key, bytes).await?;
     eprintln!("incident published on {key}");
     Ok(serde_json::to_string(&inc)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        a: IncidentArgs,
+    }
+
+    fn parse(args: &[&str]) -> IncidentArgs {
+        Cli::try_parse_from(std::iter::once("swarm-incident").chain(args.iter().copied()))
+            .expect("arguments")
+            .a
+    }
+
+    #[test]
+    fn the_building_is_the_scenarios_box_nearest_to_the_report() {
+        let sc = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/quadcloud.toml");
+        let inc = incident_of(&parse(&["--at", "2,-1.3,0", "--scenario", sc])).unwrap();
+        assert_eq!(inc.building_min_m, [1.0, -1.0, 0.0]);
+        assert_eq!(inc.building_max_m, [3.0, 1.0, 1.2]);
+        assert_eq!((inc.standoff_m, inc.altitude_m), (0.8, 1.6));
+    }
+
+    #[test]
+    fn bad_reports_are_named() {
+        let e = |args: &[&str]| format!("{:#}", incident_of(&parse(args)).unwrap_err());
+        assert!(e(&["--at", "1,2", "--building", "0,0,0,1,1,1"]).contains("--at"));
+        assert!(e(&["--at", "1,2,0"]).contains("--scenario FILE or --building"));
+        assert!(e(&["--at", "1,2,0", "--building", "0,0,0,1,1"]).contains("six numbers"));
+        assert!(e(&["--at", "1,2,0", "--building", "0,0,0,1,1,2"]).contains("above the roof"));
+        assert!(e(&[
+            "--at",
+            "1,2,0",
+            "--building",
+            "0,0,0,1,1,1",
+            "--standoff",
+            "0"
+        ])
+        .contains("stand-off"));
+    }
 }
