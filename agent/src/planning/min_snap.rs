@@ -37,38 +37,30 @@
 //! duration (so `T̂_i = T_i/T_ref` is O(1)) and space by the centre and
 //! half-diagonal `L_ref` of the waypoints' bounding box (so coefficients are
 //! O(1)); boundary derivatives and bounds are scaled consistently
-//! (`v̂ = v T_ref/L_ref`, `â = a T_ref²/L_ref`, …). Durations that differ
-//! between segments would still spread the Hessian over decades
-//! (`T̂^{-7}`: a 10× longer segment weighs 10⁷× less), which lets the
-//! solver's regularisation and tolerances distort the long segments, so
-//! the Clarabel variables are `y = ĉ / σ_i` with `σ_i = T̂_i^{r−1/2}`:
-//! every segment's Hessian block is then exactly `Q_r` (divided by its
-//! largest entry). Each equality row is divided by its largest entry, and
-//! Clarabel's Ruiz equilibration handles what remains; its gap and
-//! feasibility tolerances are tightened to 1e-9. Only the
-//! output is converted to the monomial coefficients in physical local
-//! time `τ` expected by [`Trajectory`] (`c_k = L_ref ĉ_k / T_i^k`).
+//! (`v̂ = v T_ref/L_ref`, `â = a T_ref²/L_ref`, …). Only the output is
+//! converted to the monomial coefficients in physical local time `τ`
+//! expected by [`Trajectory`] (`c_k = L_ref ĉ_k / T_i^k`).
 //!
 //! # Solvers
 //!
-//! * **Clarabel** (the general problem): the coefficient vectors of all
-//!   segments and axes are the decision variables; equalities go into a
-//!   zero cone, box bounds into the nonnegative cone and norm bounds into
-//!   second-order cones. Because an interior-point solution meets the
-//!   equalities only to the solver tolerance, the result is projected onto
-//!   the equality set (`x ← x − Aᵀ(AAᵀ)⁻¹(Ax − b)`), so waypoints and
-//!   continuity hold to rounding error.
+//! Both solvers use the unconstrained formulation of Richter, Bry & Roy
+//! (ISRR 2013, "Polynomial trajectory planning for aggressive quadrotor
+//! flight in dense indoor environments", §3): each segment is parametrised
+//! by its endpoint derivatives `0..r−1` (shared between neighbours, so
+//! continuity up to `r−1` is built in), `J = Σ zᵀ R_i z` with
+//! `R_i = T̂^{1−2r} D A₀⁻ᵀ Q_r A₀⁻¹ D` ([`node_hessian`]).
+//!
 //! * **Closed form** (the special case without inequality constraints,
-//!   used by [`SolverChoice::Auto`]): the equality-constrained QP is a
-//!   linear system; it is solved in the unconstrained formulation of
-//!   Richter, Bry & Roy (ISRR 2013, "Polynomial trajectory planning for
-//!   aggressive quadrotor flight in dense indoor environments", §3): each segment is parametrised by
-//!   its endpoint derivatives `0..r−1` (shared between neighbours, so
-//!   continuity up to `r−1` is built in), `J = Σ zᵀ R_i z` with
-//!   `R_i = T̂^{1−2r} D A₀⁻ᵀ Q_r A₀⁻¹ D`, and the free derivatives follow from
-//!   `R_ff z_f = −R_fF z_F` (Cholesky). Its optimum coincides with the
-//!   Clarabel QP's (continuity of orders `r … 2r−2` is natural at the
-//!   optimum), which the tests check against an independent KKT solve.
+//!   used by [`SolverChoice::Auto`], and always for the yaw, which no
+//!   constraint involves): the free derivatives follow from
+//!   `R_ff z_f = −R_fF z_F` (Cholesky). Its optimum coincides with the QP
+//!   above (continuity of orders `r … 2r−2` is natural at the optimum),
+//!   which the tests check against an independent KKT solve.
+//! * **Clarabel** (the general problem, [`super::node_qp`]): the free
+//!   node derivatives of the three position axes are the decision
+//!   variables, measured from the closed-form optimum; snap continuity
+//!   goes into a zero cone, box bounds into the nonnegative cone and norm
+//!   bounds into second-order cones.
 //!
 //! # Sampled constraints
 //!
@@ -85,13 +77,11 @@
 //! `≤ w + h²/8 · max‖a‖`. Tightening the bound by that margin (or raising
 //! `K`) makes it hold everywhere.
 
-use super::basis::{deriv_row, OrderData};
+use super::basis::OrderData;
 use super::error::{ConstraintFamily, PlanError};
-use clarabel::algebra::CscMatrix;
-use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+use super::node_qp::NodeQp;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
-use swarm_core::G;
 use swarm_proto::trajectory::{Segment, Trajectory};
 
 /// Cost order of the position (snap).
@@ -216,7 +206,7 @@ impl Constraints {
     }
 
     /// Only the family `f` of `self`.
-    fn only(&self, f: ConstraintFamily) -> Self {
+    pub(super) fn only(&self, f: ConstraintFamily) -> Self {
         let mut c = Constraints {
             norm: self.norm,
             ..Default::default()
@@ -311,14 +301,14 @@ pub struct MinSnapSolution {
 
 /// Nondimensionalisation of one solve.
 #[derive(Debug, Clone, Copy)]
-struct Scaling {
-    t_ref: f64,
-    l_ref: f64,
-    center: [f64; 3],
+pub(super) struct Scaling {
+    pub t_ref: f64,
+    pub l_ref: f64,
+    pub center: [f64; 3],
 }
 
 impl Scaling {
-    fn new(p: &MinSnapProblem, times_s: &[f64]) -> Self {
+    pub(super) fn new(p: &MinSnapProblem, times_s: &[f64]) -> Self {
         let t_ref = times_s.iter().sum::<f64>() / times_s.len() as f64;
         let mut lo = [f64::INFINITY; 3];
         let mut hi = [f64::NEG_INFINITY; 3];
@@ -350,9 +340,9 @@ impl Scaling {
 
 /// Fixed values of the node derivatives of one axis, nondimensional:
 /// entry `node·r + q` is `Some(d^q/dt̂^q)` when fixed.
-type NodeTable = Vec<Option<f64>>;
+pub(super) type NodeTable = Vec<Option<f64>>;
 
-fn position_tables(p: &MinSnapProblem, sc: &Scaling) -> [NodeTable; 3] {
+pub(super) fn position_tables(p: &MinSnapProblem, sc: &Scaling) -> [NodeTable; 3] {
     let r = POSITION_ORDER;
     let n_nodes = p.points_m.len();
     [0, 1, 2].map(|a| {
@@ -417,10 +407,13 @@ pub(crate) fn solve_inner(
     let pos_od = OrderData::new(POSITION_ORDER);
     let yaw_od = OrderData::new(YAW_ORDER);
 
+    // The yaw is decoupled from every constraint (module docs): its QP is
+    // equality-only, solved in closed form whichever solver handles the position.
+    let yaw = closed_form(&yaw_od, &th, std::slice::from_ref(&yaw_tab))?;
+    let yaw_coeffs = yaw.into_iter().next().unwrap_or_default();
     let use_closed = p.solver == SolverChoice::Auto && p.constraints.families().is_empty();
-    let (pos_coeffs, yaw_coeffs, stats) = if use_closed {
+    let (pos_coeffs, stats) = if use_closed {
         let pos = closed_form(&pos_od, &th, &pos_tables)?;
-        let yaw = closed_form(&yaw_od, &th, std::slice::from_ref(&yaw_tab))?;
         let stats = SolverStats {
             method: SolveMethod::ClosedForm,
             qp_solves: 1,
@@ -430,19 +423,9 @@ pub(crate) fn solve_inner(
             equality_rows: 0,
             cone_rows: 0,
         };
-        let yaw = yaw.into_iter().next().unwrap_or_default();
-        (pos, yaw, stats)
+        (pos, stats)
     } else {
-        let qp = QpBuilder {
-            p,
-            sc: &sc,
-            th: &th,
-            pos_od: &pos_od,
-            yaw_od: &yaw_od,
-            pos_tables: &pos_tables,
-            yaw_table: &yaw_tab,
-        };
-        qp.solve_with_diagnosis(diagnose)?
+        NodeQp::new(p, &sc, &th, &pos_od, &pos_tables)?.solve_with_diagnosis(diagnose)?
     };
     Ok(assemble(
         p, &sc, &th, times_s, t0_s, &pos_od, &yaw_od, pos_coeffs, yaw_coeffs, stats,
@@ -520,21 +503,23 @@ fn assemble(
     }
 }
 
-/// Closed-form (Richter, Bry & Roy 2013) solution of the equality-only QP
-/// for one or more axes sharing the same fixed/free pattern. Returns the
-/// scaled coefficients of every segment, concatenated, per axis.
-fn closed_form(
-    od: &OrderData,
-    th: &[f64],
-    tables: &[NodeTable],
-) -> Result<Vec<Vec<f64>>, PlanError> {
-    let (r, nc, n_seg) = (od.r, od.nc, th.len());
-    let nz = r * (n_seg + 1);
+/// Endpoint-derivative scales of every segment: `d_i[m] = T̂_i^{m mod r}`
+/// turns the node derivatives (w.r.t. the nondimensional time `t̂`) of
+/// segment `i` into derivatives w.r.t. its local `s = τ/T_i`.
+pub(super) fn derivative_scales(od: &OrderData, th: &[f64]) -> Vec<Vec<f64>> {
+    th.iter()
+        .map(|t| (0..od.nc).map(|m| t.powi((m % od.r) as i32)).collect())
+        .collect()
+}
+
+/// Cost matrix over all node derivatives `z` (entry `node·r + q`) of one
+/// axis (Richter, Bry & Roy 2013, §3): `J = zᵀ H z` with
+/// `H = Σ_i T̂_i^{1−2r} D_i A₀⁻ᵀ Q_r A₀⁻¹ D_i` on the segment's `2r` entries
+/// (`D_i = diag(d_i)`, see [`derivative_scales`]).
+pub(super) fn node_hessian(od: &OrderData, th: &[f64], dscales: &[Vec<f64>]) -> DMatrix<f64> {
+    let (r, nc) = (od.r, od.nc);
+    let nz = r * (th.len() + 1);
     let mut h = DMatrix::<f64>::zeros(nz, nz);
-    let dscales: Vec<Vec<f64>> = th
-        .iter()
-        .map(|t| (0..nc).map(|m| t.powi((m % r) as i32)).collect())
-        .collect();
     for (i, t) in th.iter().enumerate() {
         let f = t.powi(1 - 2 * r as i32);
         let d = &dscales[i];
@@ -544,6 +529,33 @@ fn closed_form(
             }
         }
     }
+    h
+}
+
+/// Scaled monomial coefficients `ĉ_i = A₀⁻¹ D_i z_i` of every segment,
+/// concatenated, from the node derivatives `z` of one axis.
+pub(super) fn coefficients_from_nodes(od: &OrderData, dscales: &[Vec<f64>], z: &[f64]) -> Vec<f64> {
+    let (r, nc) = (od.r, od.nc);
+    let mut coeffs = Vec::with_capacity(dscales.len() * nc);
+    for (i, d) in dscales.iter().enumerate() {
+        let ends = DVector::from_fn(nc, |m, _| d[m] * z[i * r + m]);
+        coeffs.extend((&od.a0_inv * ends).iter());
+    }
+    coeffs
+}
+
+/// Closed-form (Richter, Bry & Roy 2013) solution of the equality-only QP
+/// for one or more axes sharing the same fixed/free pattern:
+/// `H_ff z_f = −H_fF z_F` (Cholesky of the reduced Hessian). Returns the
+/// scaled coefficients of every segment, concatenated, per axis.
+pub(super) fn closed_form(
+    od: &OrderData,
+    th: &[f64],
+    tables: &[NodeTable],
+) -> Result<Vec<Vec<f64>>, PlanError> {
+    let nz = od.r * (th.len() + 1);
+    let dscales = derivative_scales(od, th);
+    let h = node_hessian(od, th, &dscales);
     let pattern = &tables[0];
     let free: Vec<usize> = (0..nz).filter(|&k| pattern[k].is_none()).collect();
     let fixed: Vec<usize> = (0..nz).filter(|&k| pattern[k].is_some()).collect();
@@ -560,7 +572,7 @@ fn closed_form(
     let hf_fixed = h.select_rows(&free).select_columns(&fixed);
     let mut out = Vec::with_capacity(tables.len());
     for table in tables {
-        let mut z = DVector::<f64>::zeros(nz);
+        let mut z = vec![0.0; nz];
         let mut zf_fixed = DVector::<f64>::zeros(fixed.len());
         for (m, &k) in fixed.iter().enumerate() {
             let v = table[k].unwrap_or(0.0);
@@ -574,529 +586,7 @@ fn closed_form(
                 z[k] = zf[m];
             }
         }
-        let mut coeffs = Vec::with_capacity(n_seg * nc);
-        for (i, d) in dscales.iter().enumerate() {
-            let ends = DVector::from_fn(nc, |m, _| d[m] * z[i * r + m]);
-            coeffs.extend((&od.a0_inv * ends).iter());
-        }
-        out.push(coeffs);
+        out.push(coefficients_from_nodes(od, &dscales, &z));
     }
     Ok(out)
-}
-
-/// Sparse row under construction.
-#[derive(Debug, Default, Clone)]
-struct Row {
-    cols: Vec<usize>,
-    vals: Vec<f64>,
-    rhs: f64,
-}
-
-impl Row {
-    fn push(&mut self, col: usize, v: f64) {
-        if v != 0.0 {
-            self.cols.push(col);
-            self.vals.push(v);
-        }
-    }
-}
-
-/// One block of variables (a position axis or the yaw): its equality rows
-/// and column offset, for the final projection.
-struct Block {
-    offset: usize,
-    len: usize,
-    rows: std::ops::Range<usize>,
-}
-
-struct QpBuilder<'a> {
-    p: &'a MinSnapProblem,
-    sc: &'a Scaling,
-    th: &'a [f64],
-    pos_od: &'a OrderData,
-    yaw_od: &'a OrderData,
-    pos_tables: &'a [NodeTable; 3],
-    yaw_table: &'a NodeTable,
-}
-
-type QpOutput = (Vec<Vec<f64>>, Vec<f64>, SolverStats);
-
-enum QpFailure {
-    Infeasible(SolverStatus),
-    Other(SolverStatus),
-    Error(PlanError),
-}
-
-impl QpBuilder<'_> {
-    fn n_seg(&self) -> usize {
-        self.th.len()
-    }
-
-    fn pos_col(&self, axis: usize, seg: usize, k: usize) -> usize {
-        (axis * self.n_seg() + seg) * self.pos_od.nc + k
-    }
-
-    fn yaw_col(&self, seg: usize, k: usize) -> usize {
-        3 * self.n_seg() * self.pos_od.nc + seg * self.yaw_od.nc + k
-    }
-
-    /// Variable scaling of segment `i`: the QP variables are
-    /// `y = ĉ / σ_i` with `σ_i = T̂_i^{r−1/2}`, so that every segment's cost
-    /// block is exactly `yᵀ Q_r y` whatever its duration (otherwise the
-    /// factor `T̂_i^{1−2r}` spreads the Hessian over many decades and the
-    /// solver's regularisation and tolerances distort the long segments).
-    fn sigma(&self, od: &OrderData, i: usize) -> f64 {
-        self.th[i].powf(od.r as f64 - 0.5)
-    }
-
-    fn n_vars(&self) -> usize {
-        self.n_seg() * (3 * self.pos_od.nc + self.yaw_od.nc)
-    }
-
-    /// Equality rows of one axis: fixed node values and continuity up to `r`.
-    fn equality_rows(
-        &self,
-        od: &OrderData,
-        table: &NodeTable,
-        col: &dyn Fn(usize, usize) -> usize,
-        rows: &mut Vec<Row>,
-    ) {
-        let (r, nc, n) = (od.r, od.nc, self.n_seg());
-        let mut buf = vec![0.0; nc];
-        // derivative q of segment i at s, w.r.t. nondimensional time
-        let mut add_deriv = |row: &mut Row, i: usize, q: usize, s: f64, sign: f64| {
-            deriv_row(nc, q, s, &mut buf);
-            let f = sign * self.th[i].powi(-(q as i32)) * self.sigma(od, i);
-            for (k, b) in buf.iter().enumerate() {
-                row.push(col(i, k), f * b);
-            }
-        };
-        for q in 0..r {
-            if let Some(v) = table[q] {
-                let mut row = Row {
-                    rhs: v,
-                    ..Default::default()
-                };
-                add_deriv(&mut row, 0, q, 0.0, 1.0);
-                rows.push(row);
-            }
-            if let Some(v) = table[n * r + q] {
-                let mut row = Row {
-                    rhs: v,
-                    ..Default::default()
-                };
-                add_deriv(&mut row, n - 1, q, 1.0, 1.0);
-                rows.push(row);
-            }
-        }
-        for j in 1..n {
-            let q_start = if let Some(v) = table[j * r] {
-                for (i, s) in [(j - 1, 1.0), (j, 0.0)] {
-                    let mut row = Row {
-                        rhs: v,
-                        ..Default::default()
-                    };
-                    add_deriv(&mut row, i, 0, s, 1.0);
-                    rows.push(row);
-                }
-                1
-            } else {
-                0
-            };
-            for q in q_start..=r {
-                let mut row = Row::default();
-                add_deriv(&mut row, j - 1, q, 1.0, 1.0);
-                add_deriv(&mut row, j, q, 0.0, -1.0);
-                rows.push(row);
-            }
-        }
-    }
-
-    /// Sample points `(segment, s)` for inequality families. The two ends of
-    /// the trajectory are excluded (fixed by the boundary conditions);
-    /// `both_ends` also includes `s = 1` of interior segments (for the
-    /// corridor, whose line changes at a junction).
-    fn samples(&self, both_ends: bool) -> Vec<(usize, f64)> {
-        let k = self.p.samples_per_segment.max(1);
-        let n = self.n_seg();
-        let mut out = Vec::with_capacity(n * (k + 1));
-        for i in 0..n {
-            for j in 0..=k {
-                if (i == 0 && j == 0) || (j == k && (i + 1 == n || !both_ends)) {
-                    continue;
-                }
-                out.push((i, j as f64 / k as f64));
-            }
-        }
-        out
-    }
-
-    /// Rows `G_a` (a = 0, 1, 2) of the nondimensional `q`-th derivative of
-    /// the position at `(seg, s)`.
-    fn pos_deriv_rows(&self, seg: usize, s: f64, q: usize) -> [Row; 3] {
-        let nc = self.pos_od.nc;
-        let mut buf = vec![0.0; nc];
-        deriv_row(nc, q, s, &mut buf);
-        let f = self.th[seg].powi(-(q as i32)) * self.sigma(self.pos_od, seg);
-        [0, 1, 2].map(|a| {
-            let mut row = Row::default();
-            for (k, b) in buf.iter().enumerate() {
-                row.push(self.pos_col(a, seg, k), f * b);
-            }
-            row
-        })
-    }
-
-    /// Build and solve with Clarabel for the inequality set `cons`.
-    fn solve_once(&self, cons: &Constraints) -> Result<QpOutput, QpFailure> {
-        let n_vars = self.n_vars();
-        let n = self.n_seg();
-        // ---- equalities
-        let mut eq_rows = Vec::new();
-        let mut blocks = Vec::new();
-        for a in 0..3 {
-            let start = eq_rows.len();
-            self.equality_rows(
-                self.pos_od,
-                &self.pos_tables[a],
-                &|i, k| self.pos_col(a, i, k),
-                &mut eq_rows,
-            );
-            blocks.push(Block {
-                offset: self.pos_col(a, 0, 0),
-                len: n * self.pos_od.nc,
-                rows: start..eq_rows.len(),
-            });
-        }
-        let start = eq_rows.len();
-        self.equality_rows(
-            self.yaw_od,
-            self.yaw_table,
-            &|i, k| self.yaw_col(i, k),
-            &mut eq_rows,
-        );
-        blocks.push(Block {
-            offset: self.yaw_col(0, 0),
-            len: n * self.yaw_od.nc,
-            rows: start..eq_rows.len(),
-        });
-        for row in &mut eq_rows {
-            let m = row.vals.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            if m > 0.0 {
-                row.vals.iter_mut().for_each(|v| *v /= m);
-                row.rhs /= m;
-            }
-        }
-        // ---- inequalities: A x + s = b, s ∈ K
-        let mut ineq: Vec<Row> = Vec::new();
-        let mut cones: Vec<SupportedConeT<f64>> = vec![SupportedConeT::ZeroConeT(eq_rows.len())];
-        let (l, t) = (self.sc.l_ref, self.sc.t_ref);
-        let neg = |r: &Row, rhs: f64| Row {
-            cols: r.cols.clone(),
-            vals: r.vals.iter().map(|v| -v).collect(),
-            rhs,
-        };
-        let pos_rows = |r: &Row, rhs: f64| Row {
-            cols: r.cols.clone(),
-            vals: r.vals.clone(),
-            rhs,
-        };
-        let samples = self.samples(false);
-        let limit = |q: usize, bound_hat: f64, ineq: &mut Vec<Row>, cones: &mut Vec<_>| {
-            let mut count = 0;
-            for &(i, s) in &samples {
-                let g = self.pos_deriv_rows(i, s, q);
-                match cons.norm {
-                    LimitNorm::Euclidean => {
-                        ineq.push(Row {
-                            rhs: bound_hat,
-                            ..Default::default()
-                        });
-                        for ga in &g {
-                            ineq.push(neg(ga, 0.0));
-                        }
-                        cones.push(SupportedConeT::SecondOrderConeT(4));
-                    }
-                    LimitNorm::PerAxis => {
-                        for ga in &g {
-                            ineq.push(pos_rows(ga, bound_hat));
-                            ineq.push(neg(ga, bound_hat));
-                            count += 2;
-                        }
-                    }
-                }
-            }
-            if count > 0 {
-                cones.push(SupportedConeT::NonnegativeConeT(count));
-            }
-        };
-        if let Some(v) = cons.v_max_m_s {
-            limit(1, v * t / l, &mut ineq, &mut cones);
-        }
-        if let Some(a) = cons.a_max_m_s2 {
-            limit(2, a * t * t / l, &mut ineq, &mut cones);
-        }
-        if let Some(th) = cons.thrust {
-            let bound = th.max_specific_thrust() * t * t / l;
-            let g_hat = G * t * t / l;
-            for &(i, s) in &samples {
-                let g = self.pos_deriv_rows(i, s, 2);
-                ineq.push(Row {
-                    rhs: bound,
-                    ..Default::default()
-                });
-                ineq.push(neg(&g[0], 0.0));
-                ineq.push(neg(&g[1], 0.0));
-                ineq.push(neg(&g[2], g_hat));
-                cones.push(SupportedConeT::SecondOrderConeT(4));
-            }
-        }
-        if let Some(w) = cons.corridor_half_width_m {
-            let w_hat = w / l;
-            let pts: Vec<[f64; 3]> = self
-                .p
-                .points_m
-                .iter()
-                .map(|p| [0, 1, 2].map(|a| (p[a] - self.sc.center[a]) / l))
-                .collect();
-            for &(i, s) in &self.samples(true) {
-                let g = self.pos_deriv_rows(i, s, 0);
-                let a0 = pts[i];
-                let d = [0, 1, 2].map(|a| pts[i + 1][a] - a0[a]);
-                let basis = perpendicular_basis(d);
-                ineq.push(Row {
-                    rhs: w_hat,
-                    ..Default::default()
-                });
-                for e in &basis {
-                    // s_k = e·(p̂ − â0) = e·G x − e·â0  →  A = −eᵀG, b = −e·â0
-                    let mut row = Row {
-                        rhs: -(0..3).map(|a| e[a] * a0[a]).sum::<f64>(),
-                        ..Default::default()
-                    };
-                    for (ax, ga) in g.iter().enumerate() {
-                        for (c, v) in ga.cols.iter().zip(&ga.vals) {
-                            row.push(*c, -e[ax] * v);
-                        }
-                    }
-                    ineq.push(row);
-                }
-                cones.push(SupportedConeT::SecondOrderConeT(1 + basis.len()));
-            }
-        }
-        if let Some(bx) = cons.workspace_box {
-            let mut count = 0;
-            for &(i, s) in &samples {
-                let g = self.pos_deriv_rows(i, s, 0);
-                for (a, ga) in g.iter().enumerate() {
-                    let hi = (bx.max_m[a] - self.sc.center[a]) / l;
-                    let lo = (bx.min_m[a] - self.sc.center[a]) / l;
-                    ineq.push(pos_rows(ga, hi));
-                    ineq.push(neg(ga, -lo));
-                    count += 2;
-                }
-            }
-            cones.push(SupportedConeT::NonnegativeConeT(count));
-        }
-        // ---- Hessian (upper triangle): with the σ scaling every segment's
-        // block is Q_r; divided by its largest entry.
-        let (mut hi, mut hj, mut hv) = (Vec::new(), Vec::new(), Vec::new());
-        let pos_scale = self.pos_od.q.max();
-        let yaw_scale = self.yaw_od.q.max();
-        for i in 0..n {
-            for (od, scale, cols) in [
-                (
-                    self.pos_od,
-                    pos_scale,
-                    [0usize, 1, 2].map(|a| self.pos_col(a, i, 0)).to_vec(),
-                ),
-                (self.yaw_od, yaw_scale, vec![self.yaw_col(i, 0)]),
-            ] {
-                let f = 1.0 / scale;
-                for c0 in cols {
-                    for j in od.r..od.nc {
-                        for k in j..od.nc {
-                            hi.push(c0 + j);
-                            hj.push(c0 + k);
-                            hv.push(2.0 * f * od.q[(j, k)]);
-                        }
-                    }
-                }
-            }
-        }
-        let pmat = CscMatrix::new_from_triplets(n_vars, n_vars, hi, hj, hv);
-        let q = vec![0.0; n_vars];
-        let (mut ai, mut aj, mut av, mut b) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        for (ri, row) in eq_rows.iter().chain(ineq.iter()).enumerate() {
-            for (c, v) in row.cols.iter().zip(&row.vals) {
-                ai.push(ri);
-                aj.push(*c);
-                av.push(*v);
-            }
-            b.push(row.rhs);
-        }
-        let m = b.len();
-        let amat = CscMatrix::new_from_triplets(m, n_vars, ai, aj, av);
-        // Tighter than Clarabel's defaults (1e-8): the cost is compared
-        // across solvers and used in finite differences for time refinement.
-        let settings = DefaultSettings::<f64> {
-            verbose: false,
-            tol_gap_abs: 1e-9,
-            tol_gap_rel: 1e-9,
-            tol_feas: 1e-9,
-            // iterative refinement of each KKT solve dominated the run time
-            // at Clarabel's defaults (1e-13 / 1e-12); 1e-10 keeps the cost
-            // agreement with the closed form well below 1e-6
-            iterative_refinement_reltol: 1e-10,
-            iterative_refinement_abstol: 1e-10,
-            ..Default::default()
-        };
-        let mut solver = DefaultSolver::new(&pmat, &q, &amat, &b, &cones, settings)
-            .map_err(|e| QpFailure::Error(PlanError::Solver(format!("{e:?}"))))?;
-        solver.solve();
-        let sol = &solver.solution;
-        match sol.status {
-            SolverStatus::Solved | SolverStatus::AlmostSolved => {}
-            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
-                return Err(QpFailure::Infeasible(sol.status))
-            }
-            s => return Err(QpFailure::Other(s)),
-        }
-        let mut x = sol.x.clone();
-        project_onto_equalities(&mut x, &eq_rows, &blocks);
-        let stats = SolverStats {
-            method: SolveMethod::Clarabel,
-            qp_solves: 1,
-            iterations: sol.iterations,
-            clarabel_solve_time_s: sol.solve_time,
-            variables: n_vars,
-            equality_rows: eq_rows.len(),
-            cone_rows: m - eq_rows.len(),
-        };
-        // back from y to the scaled coefficients ĉ = σ y
-        let unscale = |od: &OrderData, col: &dyn Fn(usize, usize) -> usize| -> Vec<f64> {
-            (0..n)
-                .flat_map(|i| {
-                    let sg = self.sigma(od, i);
-                    (0..od.nc).map(move |k| (i, k, sg))
-                })
-                .map(|(i, k, sg)| sg * x[col(i, k)])
-                .collect()
-        };
-        let pos = (0..3)
-            .map(|a| unscale(self.pos_od, &|i, k| self.pos_col(a, i, k)))
-            .collect();
-        let yaw = unscale(self.yaw_od, &|i, k| self.yaw_col(i, k));
-        Ok((pos, yaw, stats))
-    }
-
-    /// Solve; on failure, find the constraint families responsible by
-    /// re-solving with each family alone.
-    fn solve_with_diagnosis(&self, diagnose: bool) -> Result<QpOutput, PlanError> {
-        let cons = self.p.constraints;
-        let status = match self.solve_once(&cons) {
-            Ok(out) => return Ok(out),
-            Err(QpFailure::Error(e)) => return Err(e),
-            Err(QpFailure::Infeasible(s)) | Err(QpFailure::Other(s)) => s,
-        };
-        let families = cons.families();
-        if !diagnose {
-            return Err(PlanError::Infeasible {
-                families,
-                jointly: true,
-            });
-        }
-        let mut culprits = Vec::new();
-        for f in &families {
-            if let Err(QpFailure::Infeasible(_)) = self.solve_once(&cons.only(*f)) {
-                culprits.push(*f);
-            }
-        }
-        if !culprits.is_empty() {
-            return Err(PlanError::Infeasible {
-                families: culprits,
-                jointly: false,
-            });
-        }
-        match status {
-            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
-                if families.is_empty() {
-                    Err(PlanError::Infeasible {
-                        families,
-                        jointly: false,
-                    })
-                } else {
-                    Err(PlanError::Infeasible {
-                        families,
-                        jointly: true,
-                    })
-                }
-            }
-            s => Err(PlanError::Solver(format!(
-                "Clarabel stopped with status {s:?} (active constraints: {})",
-                families
-                    .iter()
-                    .map(|f| f.to_string())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ))),
-        }
-    }
-}
-
-/// Orthonormal basis of the plane perpendicular to `d` (all of ℝ³ if `d`
-/// is zero, so that the corridor degenerates to a ball).
-fn perpendicular_basis(d: [f64; 3]) -> Vec<[f64; 3]> {
-    let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-    if n < 1e-12 {
-        return vec![[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-    }
-    let u = [d[0] / n, d[1] / n, d[2] / n];
-    // pick the axis least aligned with u
-    let mut k = 0;
-    for a in 1..3 {
-        if u[a].abs() < u[k].abs() {
-            k = a;
-        }
-    }
-    let mut e = [0.0; 3];
-    e[k] = 1.0;
-    let dot = u[k];
-    let mut e1 = [e[0] - dot * u[0], e[1] - dot * u[1], e[2] - dot * u[2]];
-    let n1 = (e1[0] * e1[0] + e1[1] * e1[1] + e1[2] * e1[2]).sqrt();
-    e1.iter_mut().for_each(|v| *v /= n1);
-    let e2 = [
-        u[1] * e1[2] - u[2] * e1[1],
-        u[2] * e1[0] - u[0] * e1[2],
-        u[0] * e1[1] - u[1] * e1[0],
-    ];
-    vec![e1, e2]
-}
-
-/// Minimal-norm correction of each block onto its equality rows.
-fn project_onto_equalities(x: &mut [f64], rows: &[Row], blocks: &[Block]) {
-    for b in blocks {
-        let m = b.rows.len();
-        if m == 0 {
-            continue;
-        }
-        let mut a = DMatrix::<f64>::zeros(m, b.len);
-        let mut res = DVector::<f64>::zeros(m);
-        for (ri, row) in rows[b.rows.clone()].iter().enumerate() {
-            let mut ax = 0.0;
-            for (c, v) in row.cols.iter().zip(&row.vals) {
-                a[(ri, c - b.offset)] = *v;
-                ax += v * x[*c];
-            }
-            res[ri] = row.rhs - ax;
-        }
-        let aat = &a * a.transpose();
-        if let Some(ch) = aat.cholesky() {
-            let y = ch.solve(&res);
-            let dx = a.transpose() * y;
-            for (k, d) in dx.iter().enumerate() {
-                x[b.offset + k] += d;
-            }
-        }
-    }
 }

@@ -17,6 +17,7 @@ mod basis;
 pub mod error;
 pub mod fly;
 pub mod min_snap;
+mod node_qp;
 pub mod request;
 pub mod sample;
 pub mod time_allocation;

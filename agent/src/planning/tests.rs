@@ -842,3 +842,38 @@ fn solver_core_is_usable_directly() {
     assert!(sol.cost.yaw_acc.abs() < 1e-20);
     assert!(solve(&p, &times[..2], 0.0).is_err());
 }
+
+/// The benchmark's constrained problem (10 segments, velocity and thrust
+/// both active, node-derivative Clarabel QP): both bounds hold at every
+/// sample point, continuity and waypoints hold, and it costs more than
+/// the unconstrained optimum at the same times.
+#[test]
+fn ten_segment_velocity_and_thrust_bounds_hold_at_every_sample() {
+    let pts: Vec<[f64; 3]> = (0..=10)
+        .map(|j| {
+            let a = j as f64 * 0.6;
+            [2.0 * a.cos(), 2.0 * a.sin(), 1.0 + 0.1 * j as f64]
+        })
+        .collect();
+    let mut req = request(&pts, &[1.0; 10]);
+    let free = plan(&req).unwrap();
+    let k = req.samples_per_segment;
+    let speed = |o: &swarm_proto::trajectory::FlatOutputs| o.v.norm();
+    let v_max = 0.9 * sample_max(&free.trajectory, 200, speed);
+    let th = crazyflie_thrust();
+    req.v_max_m_s = Some(v_max);
+    req.thrust = Some(th);
+    let res = plan(&req).unwrap();
+    assert_eq!(res.stats.method, SolveMethod::Clarabel);
+    assert_eq!(res.stats.variables, 81);
+    assert_eq!(res.stats.equality_rows, 27);
+    check_solution(&req, &res.trajectory);
+    let thrust = |o: &swarm_proto::trajectory::FlatOutputs| {
+        th.mass_kg * (o.a + Vector3::new(0.0, 0.0, G)).norm()
+    };
+    assert!(sample_max(&res.trajectory, k, speed) <= v_max * (1.0 + 1e-6));
+    assert!(sample_max(&res.trajectory, k, thrust) <= th.max_thrust_n * (1.0 + 1e-6));
+    // the velocity bound is active: some sample sits on it
+    assert!(sample_max(&res.trajectory, k, speed) > v_max * (1.0 - 1e-4));
+    assert!(res.cost.snap > free.cost.snap * (1.0 + 1e-6));
+}
