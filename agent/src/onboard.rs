@@ -15,6 +15,7 @@ use crate::estimation::{FilterStats, Health};
 use crate::formation::FormationConfig;
 use crate::formation_mission::{FormationMission, FormationRequest};
 use crate::planning::fly::{plan_from_reference, FlyOptions};
+use crate::planning::roll_pass::{plan_roll_pass, AttitudeSegment};
 use crate::rapid_response::RapidResponse;
 use crate::reference::{Periodic, Reference};
 use nalgebra::Vector3;
@@ -26,7 +27,7 @@ use swarm_core::vehicle::MultirotorParams;
 use swarm_proto::agent_state::AgentState;
 use swarm_proto::agent_to_agent::NeighbourState;
 use swarm_proto::agent_to_plant::{ActuatorCommand, Telemetry};
-use swarm_proto::operator::{CommandKind, CommandWaypoint, FormationShape};
+use swarm_proto::operator::{CommandKind, CommandWaypoint, FormationShape, RollPass};
 use swarm_proto::plant_to_agent::SensorFrame;
 use swarm_proto::trajectory::{FlatOutputs, Trajectory};
 use swarm_proto::SCHEMA_VERSION;
@@ -65,6 +66,8 @@ pub enum Mode {
     Hold,
     /// Flying the formation behaviour (issue 6).
     Formation,
+    /// Flying the planned attitude segment of a roll pass (no position loop).
+    Attitude,
 }
 
 impl Mode {
@@ -78,6 +81,7 @@ impl Mode {
             Mode::Land => "land",
             Mode::Hold => "hold",
             Mode::Formation => "formation",
+            Mode::Attitude => "attitude",
         }
     }
 }
@@ -127,6 +131,9 @@ pub struct Onboard {
     rejected_commands: u64,
     formation: FormationMission,
     rapid: RapidResponse,
+    /// The attitude segment of a roll pass whose approach is being flown
+    /// (or, in [`Mode::Attitude`], the segment being flown).
+    manoeuvre: Option<AttitudeSegment>,
 }
 
 /// A queued mission step as an operator command for this agent, with
@@ -249,6 +256,22 @@ pub fn mission_commands(scenario: &Scenario, entry: &VehicleEntry) -> Vec<(f64, 
                     max_thrust_fraction: *max_thrust_fraction,
                     refine_times: *refine_times,
                 },
+                MissionAction::RollPass {
+                    through_m,
+                    speed_m_s,
+                    roll_rad,
+                    rise_s,
+                    hold_s,
+                    approach_s,
+                    relative,
+                } => CommandKind::RollPass(RollPass {
+                    through_m: abs(*through_m, *relative),
+                    speed_m_s: *speed_m_s,
+                    roll_rad: *roll_rad,
+                    rise_s: *rise_s,
+                    hold_s: *hold_s,
+                    approach_s: *approach_s,
+                }),
             };
             Some((m.at_s, cmd))
         })
@@ -347,6 +370,19 @@ pub fn validate_command(cmd: &CommandKind) -> Result<(), String> {
             Some(req) => FormationMission::validate(&req),
             None => Err("formation: not a formation command".into()),
         },
+        CommandKind::RollPass(r) => {
+            if !finite(&r.through_m) || !r.roll_rad.is_finite() {
+                return Err("roll_pass: through_m and roll_rad must be finite".into());
+            }
+            positive("speed_m_s", r.speed_m_s)?;
+            positive("rise_s", r.rise_s)?;
+            positive("approach_s", r.approach_s)?;
+            if r.hold_s.is_finite() && r.hold_s >= 0.0 {
+                Ok(())
+            } else {
+                Err(format!("hold_s must be >= 0, got {}", r.hold_s))
+            }
+        }
     }
 }
 
@@ -436,6 +472,7 @@ impl Onboard {
             rejected_commands: 0,
             formation: FormationMission::new(entry.id, FormationConfig::default())?,
             rapid: RapidResponse::default(),
+            manoeuvre: None,
         })
     }
 
@@ -452,7 +489,7 @@ impl Onboard {
             (_, ControlMode::Recover) => ControlMode::Recover.as_str(),
             (Mode::Hover | Mode::Recover, ControlMode::Hover) => Mode::Hover.as_str(),
             (_, ControlMode::Hover) => ControlMode::Hover.as_str(),
-            (m, ControlMode::Track) => m.as_str(),
+            (m, ControlMode::Track | ControlMode::Attitude) => m.as_str(),
         }
     }
 
@@ -814,6 +851,68 @@ impl Onboard {
                     }
                 }
             }
+            CommandKind::RollPass(cmd) => {
+                // from the hover point, at rest
+                if !matches!(self.mode, Mode::Hover) {
+                    self.rejected_commands += 1;
+                    tracing::warn!(
+                        id = self.id,
+                        mode = self.mode.as_str(),
+                        "roll_pass needs hover"
+                    );
+                    return;
+                }
+                match plan_roll_pass(p0, yaw0, t, &cmd, &self.params) {
+                    Ok(plan) => {
+                        tracing::info!(
+                            id = self.id,
+                            entry_s = plan.attitude.t0_s,
+                            entry_p = ?plan.attitude.entry_p,
+                            entry_v = ?plan.attitude.entry_v,
+                            "roll_pass planned"
+                        );
+                        self.reference = Reference::Trajectory(plan.approach);
+                        self.manoeuvre = Some(plan.attitude);
+                        self.mode = Mode::Track;
+                    }
+                    Err(e) => {
+                        self.rejected_commands += 1;
+                        tracing::warn!(id = self.id, error = %e, "roll_pass rejected");
+                    }
+                }
+            }
+        }
+    }
+
+    /// Sequential composition of a roll pass: at the end of the approach
+    /// the attitude segment starts if the supervisor is tracking (the
+    /// entry state is then close to the planned one); at its end the
+    /// supervisor recovers to hover (agent mode `recover`, then `hover`).
+    fn advance_manoeuvre(&mut self, t: f64) {
+        let Some(seg) = self.manoeuvre else {
+            return;
+        };
+        match self.mode {
+            Mode::Track if t + 1e-9 >= seg.t0_s => {
+                if self.control_mode == ControlMode::Track {
+                    self.mode = Mode::Attitude;
+                    self.reference = Reference::Idle;
+                } else {
+                    tracing::warn!(
+                        id = self.id,
+                        t,
+                        "roll_pass: approach not tracked, not rolling"
+                    );
+                    self.manoeuvre = None;
+                }
+            }
+            Mode::Attitude if t + 1e-9 >= seg.t_end_s() => {
+                self.manoeuvre = None;
+                self.mode = Mode::Recover;
+            }
+            Mode::Track | Mode::Attitude => {}
+            // another command replaced the approach
+            _ => self.manoeuvre = None,
         }
     }
 
@@ -858,6 +957,7 @@ impl Onboard {
         self.supervise_health(t);
         self.run_queue(t);
         self.respond_to_incident(t);
+        self.advance_manoeuvre(t);
         self.advance_mode(t);
         let mut neighbour = None;
         let reference = match (self.mode, &self.last_estimate) {
@@ -872,7 +972,13 @@ impl Onboard {
         };
         let speeds = match &self.last_estimate {
             Some(est) if est.is_finite() && self.mode != Mode::Landed => {
-                let (out, mode) = self.supervisor.update(est, reference.as_ref(), frame.dt);
+                let (out, mode) = match (self.mode, &self.manoeuvre) {
+                    (Mode::Attitude, Some(seg)) => {
+                        self.supervisor
+                            .update_attitude(est, &seg.setpoint(t), frame.dt)
+                    }
+                    _ => self.supervisor.update(est, reference.as_ref(), frame.dt),
+                };
                 self.control_mode = mode;
                 if self.mode == Mode::Recover && mode == ControlMode::Hover {
                     // recovered: hold where the supervisor reached hover

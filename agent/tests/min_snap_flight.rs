@@ -5,32 +5,15 @@
 //! motor lag, aero off as in the scenario), in lockstep at 200 Hz.
 //! Print the figures with `-- --nocapture`.
 
+mod common;
+
+use common::{fly_on_truth, scenario, vehicle, Tick};
 use nalgebra::Vector3;
-use std::path::Path;
-use swarm_agent::onboard::{mission_commands, Onboard};
+use swarm_agent::onboard::mission_commands;
 use swarm_agent::planning::fly::{plan_from_reference, FlyOptions};
-use swarm_core::scenario::{EstimatorKind, Scenario};
-use swarm_core::so3;
-use swarm_core::vehicle::{default_vehicle_dir, MultirotorParams, VehicleSpec};
-use swarm_plant::world::{initial_state, World};
-use swarm_proto::agent_to_plant::ActuatorCommand;
+use swarm_core::scenario::Scenario;
 use swarm_proto::operator::CommandKind;
-use swarm_proto::plant_to_agent::{SensorFrame, TruthSample};
 use swarm_proto::trajectory::FlatOutputs;
-
-fn scenario(name: &str) -> Scenario {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../deploy/scenarios")
-        .join(format!("{name}.toml"));
-    Scenario::load(&p).unwrap_or_else(|e| panic!("{e}"))
-}
-
-fn vehicle(name: &str) -> MultirotorParams {
-    match VehicleSpec::resolve(name, &default_vehicle_dir()).expect("shipped vehicle") {
-        VehicleSpec::Multirotor(m) => m,
-        VehicleSpec::DiffDrive(_) => panic!("{name} is not a multirotor"),
-    }
-}
 
 /// The scenario's `fly_waypoints` step: (time, waypoints, options).
 fn fly_step(sc: &Scenario) -> (f64, CommandKind) {
@@ -126,68 +109,6 @@ fn minsnap_scenario_plan_respects_speed_thrust_and_rotor_limits() {
     assert!(check.min_rotor_thrust_n > 0.0);
 }
 
-/// One control tick of a run.
-struct Tick {
-    t: f64,
-    /// |p − p_ref|, m (NaN without a reference)
-    err: f64,
-    mode: String,
-    /// true altitude, m
-    z: f64,
-}
-
-/// Fly a whole scenario with the real onboard software on the true state.
-fn fly_on_truth(sc: &Scenario) -> Vec<Tick> {
-    let mut entry = sc.vehicles[0].clone();
-    entry.estimator = EstimatorKind::Truth;
-    let params = vehicle(&entry.vehicle);
-    let mut onboard = Onboard::new(sc, &entry, params.clone()).unwrap();
-    let mut world = World::from_config(&sc.sim, &sc.world);
-    world
-        .add(entry.id, params.clone(), initial_state(&entry, &params))
-        .unwrap();
-    let dt_phys = 1.0 / sc.sim.physics_hz;
-    let steps = (sc.sim.physics_hz / sc.sim.control_hz).round() as usize;
-    let dt = dt_phys * steps as f64;
-    let ticks = (sc.duration_s / dt).round() as u64;
-    let mut log = Vec::new();
-    for tick in 0..ticks {
-        let t = tick as f64 * dt;
-        let s = world.body(entry.id).unwrap().state;
-        let mut frame = SensorFrame::new(entry.id, tick, t, dt);
-        frame.truth = Some(TruthSample {
-            t,
-            p: s.p.into(),
-            v: s.v.into(),
-            q_wxyz: so3::quat_to_wxyz(&s.q),
-            w: s.w.into(),
-        });
-        let out = onboard.step(&frame);
-        let err = out
-            .telemetry
-            .p_ref
-            .map(|r| (s.p - Vector3::from(r)).norm())
-            .unwrap_or(f64::NAN);
-        log.push(Tick {
-            t,
-            err,
-            mode: out.telemetry.mode.clone(),
-            z: s.p.z,
-        });
-        let ActuatorCommand::Rotors { speeds_rad_s } = out.command else {
-            panic!(
-                "a multirotor onboard sent a non-rotor command: {:?}",
-                out.command
-            );
-        };
-        world.set_command(entry.id, speeds_rad_s).unwrap();
-        for _ in 0..steps {
-            world.step(dt_phys);
-        }
-    }
-    log
-}
-
 #[test]
 fn minsnap_scenario_on_true_state_tracks_within_1_cm() {
     let sc = scenario("minsnap");
@@ -197,7 +118,7 @@ fn minsnap_scenario_on_true_state_tracks_within_1_cm() {
     let track: Vec<f64> = flying
         .iter()
         .filter(|k| k.mode == "track")
-        .map(|k| k.err)
+        .map(|k| k.err())
         .collect();
     // the supervisor stays in `track` for the whole plan (no fallback to hover)
     let t_end = flying
@@ -229,7 +150,7 @@ fn recovery_scenario_on_true_state_returns_to_hover_above_the_ground() {
         .find(|k| k.mode == "hover")
         .map(|k| k.t)
         .expect("reaches hover");
-    let min_z = log.iter().map(|k| k.z).fold(f64::INFINITY, f64::min);
+    let min_z = log.iter().map(|k| k.p.z).fold(f64::INFINITY, f64::min);
     println!(
         "recovery from 170° roll at {z0} m on true state: hover at {t_hover:.3} s, altitude lost {:.3} m",
         z0 - min_z

@@ -553,6 +553,25 @@ pub enum MissionAction {
         #[serde(default = "default_incident_radius")]
         radius_m: f64,
     },
+    /// Pass a slot by rolling to `roll_rad` (approach trajectory, planned
+    /// attitude segment, recovery to hover); see the agent's
+    /// `planning::roll_pass`.
+    RollPass {
+        /// Point passed at the middle of the hold, m (offset from the start if `relative`).
+        through_m: [f64; 3],
+        /// Horizontal speed there, m/s.
+        speed_m_s: f64,
+        /// Planned roll about the direction of travel, rad.
+        roll_rad: f64,
+        /// Roll-up (and roll-down) duration, s.
+        rise_s: f64,
+        /// Duration at `roll_rad`, s.
+        hold_s: f64,
+        /// Approach trajectory duration, s.
+        approach_s: f64,
+        #[serde(default)]
+        relative: bool,
+    },
 }
 
 fn default_incident_radius() -> f64 {

@@ -101,6 +101,32 @@ pub enum CommandKind {
         #[serde(default = "default_formation_speed")]
         speed_m_s: f64,
     },
+    /// Pass a slot by rolling (Mellinger, Michael & Kumar 2012: approach on
+    /// a trajectory, then a planned-attitude segment, then recovery to
+    /// hover): from the current hover point a trajectory brings the vehicle
+    /// to the entry state of the roll, computed so that the open-loop
+    /// ballistic flight under the planned attitude and thrust passes
+    /// `through_m` at the middle of the hold, horizontally at `speed_m_s`
+    /// along the horizontal direction from the hover point to `through_m`.
+    RollPass(RollPass),
+}
+
+/// Parameters of [`CommandKind::RollPass`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RollPass {
+    /// Point passed at the middle of the hold (the slot's centre), m.
+    pub through_m: [f64; 3],
+    /// Horizontal speed there, m/s.
+    pub speed_m_s: f64,
+    /// Planned roll about the direction of travel (sign: right-handed about it), rad.
+    pub roll_rad: f64,
+    /// Duration of the roll-up (and of the roll back to level), s.
+    pub rise_s: f64,
+    /// Duration held at `roll_rad`, s.
+    pub hold_s: f64,
+    /// Duration of the approach trajectory from the hover point, s.
+    pub approach_s: f64,
 }
 
 /// One waypoint of [`CommandKind::FlyWaypoints`].

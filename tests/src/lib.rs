@@ -217,6 +217,8 @@ pub struct Row {
     pub reference: Option<[f64; 3]>,
     /// Reported 1-σ of the estimate per axis (columns sx, sy, sz), m.
     pub sigma: Option<[f64; 3]>,
+    /// True roll, pitch, yaw (Z-Y-X), rad (multirotors).
+    pub rpy: Option<[f64; 3]>,
 }
 
 pub struct Telemetry {
@@ -247,6 +249,7 @@ impl Telemetry {
                 est: tri("ex", "ey", "ez"),
                 reference: tri("rx", "ry", "rz"),
                 sigma: tri("sx", "sy", "sz"),
+                rpy: tri("roll", "pitch", "yaw"),
             });
         }
         Ok(Self { rows })

@@ -66,6 +66,19 @@ pub struct AttitudeTarget {
     pub thrust_n: f64,
 }
 
+/// A planned attitude to track (the attitude segment of a manoeuvre, e.g.
+/// [`crate::planning::roll_pass`]): `R_d(t)` with its body rate and body
+/// angular acceleration, and the planned collective thrust.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AttitudeSetpoint {
+    pub r_des: Matrix3<f64>,
+    /// `ω_d`, body frame of `R_d`, rad/s.
+    pub w_des: Vector3<f64>,
+    /// `ω̇_d`, body frame of `R_d`, rad/s².
+    pub dw_des: Vector3<f64>,
+    pub thrust_n: f64,
+}
+
 /// The attitude-only controller.
 #[derive(Debug, Clone)]
 pub struct AttitudeController {
@@ -103,6 +116,30 @@ impl AttitudeController {
         let j = &self.inertia;
         let m = j * kd.component_mul(&(w_c - state.w)) + state.w.cross(&(j * state.w));
         (m, e)
+    }
+
+    /// Body moments tracking a moving attitude with feed-forward: with the
+    /// rotation-vector error `e = log(R_dᵀ R)^∨` and the rate error
+    /// `e_Ω = ω − Rᵀ R_d ω_d`,
+    /// `M = J(Rᵀ R_d ω̇_d − K_p e − K_d e_Ω) + ω × Jω` (the PD law above,
+    /// without the rate limit, plus the planned angular acceleration; for
+    /// small `e` this is the attitude loop of Lee, Leok & McClamroch 2010
+    /// with `e_R ≈ e`). Returns `(M, e)`.
+    pub fn track(
+        &self,
+        state: &VehicleState,
+        sp: &AttitudeSetpoint,
+    ) -> (Vector3<f64>, Vector3<f64>) {
+        let g = &self.gains;
+        let r = so3::rot(&state.q);
+        let rt_rd = r.transpose() * sp.r_des;
+        let e = so3::log(&UnitQuaternion::from_matrix(&(sp.r_des.transpose() * r)));
+        let e_w = state.w - rt_rd * sp.w_des;
+        let kp = Vector3::new(g.kp_rp_per_s2, g.kp_rp_per_s2, g.kp_yaw_per_s2);
+        let kd = Vector3::new(g.kd_rp_per_s, g.kd_rp_per_s, g.kd_yaw_per_s);
+        let acc = rt_rd * sp.dw_des - kp.component_mul(&e) - kd.component_mul(&e_w);
+        let j = &self.inertia;
+        (j * acc + state.w.cross(&(j * state.w)), e)
     }
 }
 

@@ -43,7 +43,8 @@ use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
 pub use allocation::{Allocation, Allocator};
 pub use attitude::{
-    recovery_target, AttitudeController, AttitudeGains, AttitudeTarget, RecoveryConfig,
+    recovery_target, AttitudeController, AttitudeGains, AttitudeSetpoint, AttitudeTarget,
+    RecoveryConfig,
 };
 pub use flatness::{flat_to_rotor_speeds, flat_to_state, state_to_flat, FlatState, FlatnessError};
 pub use hover::{HoverController, HoverDomain, HoverGains};
@@ -110,6 +111,25 @@ pub struct ControlOutput {
     pub e_x: Vector3<f64>,
     /// True if the allocation had to clip thrust or scale moments.
     pub saturated: bool,
+}
+
+impl ControlOutput {
+    /// The output for the wrench `w`, its allocation and the rotor speeds
+    /// commanded after motor-lag compensation.
+    pub fn new(w: &WrenchCommand, alloc: &Allocation, rotor_speeds: [f64; 4]) -> Self {
+        Self {
+            rotor_speeds,
+            thrust_n: w.thrust_n,
+            moments: w.moments,
+            wrench_achieved: alloc.wrench,
+            r_des: w.r_des,
+            w_des: w.w_des,
+            e_r: w.e_r,
+            psi: w.psi,
+            e_x: w.e_x,
+            saturated: alloc.saturated(),
+        }
+    }
 }
 
 /// Errors building a controller.

@@ -270,18 +270,7 @@ impl Se3Controller {
         let w = self.wrench(state, reference, &predicted);
         let alloc = self.allocator.allocate(w.thrust_n, &w.moments);
         let rotor_speeds = self.lag.command(&alloc.rotor_speeds, dt);
-        ControlOutput {
-            rotor_speeds,
-            thrust_n: w.thrust_n,
-            moments: w.moments,
-            wrench_achieved: alloc.wrench,
-            r_des: w.r_des,
-            w_des: w.w_des,
-            e_r: w.e_r,
-            psi: w.psi,
-            e_x: w.e_x,
-            saturated: alloc.saturated(),
-        }
+        ControlOutput::new(&w, &alloc, rotor_speeds)
     }
 
     /// The control law proper (Lee et al. 2010 eq. 15–16), without

@@ -8,6 +8,7 @@
 //! | `recover` | [`AttitudeController`] with [`recovery_target`] | everything |
 //! | `hover` | [`HoverController`] at a hold point | [`HoverDomain`]: upright, small roll/pitch, rates, speed, position error |
 //! | `track` | [`Se3Controller`] on the reference | [`TrackDomain`]: Lee's attitude basin (below), bounded position error |
+//! | `attitude` | [`AttitudeController::track`] on a planned attitude and thrust (no position loop) | entered only by command ([`Supervisor::update_attitude`]), from `track`; left into `recover` (or `hover` if already inside its domain) |
 //!
 //! **The SE(3) domain** (Lee, Leok & McClamroch 2010, Prop. 1 and its use in
 //! Prop. 2/3). With `M = −k_R e_R − k_Ω e_Ω + …` the attitude error obeys
@@ -33,10 +34,15 @@
 //! domain, so the supervisor does not chatter on a boundary. The goal of
 //! `recover` (upright, slow) is inside the hover domain; the goal of `hover`
 //! (at rest at the hold point) is inside the track domain whenever the
-//! reference starts near the hold point.
+//! reference starts near the hold point. The `attitude` mode is the
+//! attitude-only phase of a planned manoeuvre (Mellinger, Michael & Kumar
+//! 2012): its goal (level again, rates small after the planned roll back)
+//! lies in the domain of `recover`, which is everything.
 
 use super::allocation::Allocator;
-use super::attitude::{recovery_target, AttitudeController, AttitudeGains, RecoveryConfig};
+use super::attitude::{
+    recovery_target, AttitudeController, AttitudeGains, AttitudeSetpoint, RecoveryConfig,
+};
 use super::hover::{HoverController, HoverDomain, HoverGains};
 use super::motor_lag::MotorLagCompensator;
 use super::se3_control::{Se3Controller, Se3Gains, WrenchCommand};
@@ -54,6 +60,7 @@ pub enum Mode {
     Recover,
     Hover,
     Track,
+    Attitude,
 }
 
 impl Mode {
@@ -62,6 +69,7 @@ impl Mode {
             Mode::Recover => "recover",
             Mode::Hover => "hover",
             Mode::Track => "track",
+            Mode::Attitude => "attitude",
         }
     }
 }
@@ -223,7 +231,8 @@ impl Supervisor {
         let entry = self.entry;
         let hd = self.cfg.hover_domain;
         match self.mode {
-            Mode::Recover => {
+            Mode::Recover | Mode::Attitude => {
+                self.mode = Mode::Recover;
                 if hd.contains(state, &state.p, entry) {
                     self.hold_here(state);
                     self.mode = Mode::Hover;
@@ -294,7 +303,7 @@ impl Supervisor {
         let w: WrenchCommand = match (self.mode, reference) {
             (Mode::Track, Some(r)) => self.se3.wrench(state, r, &predicted),
             (Mode::Hover, _) | (Mode::Track, None) => self.hover.wrench(state, &self.hold),
-            (Mode::Recover, _) => {
+            (Mode::Recover | Mode::Attitude, _) => {
                 let target = recovery_target(state, &self.params, &self.cfg.recovery);
                 let (m, e) = self.attitude.moments(state, &target);
                 let r = so3::rot(&state.q);
@@ -310,23 +319,40 @@ impl Supervisor {
                 }
             }
         };
+        (self.output(&w, dt), self.mode)
+    }
+
+    /// One control step of the `attitude` mode: track the planned attitude
+    /// and thrust `sp` with feed-forward, no position loop. The next
+    /// [`update`](Self::update) leaves the mode (into `recover`, or `hover`
+    /// when the state is inside its entry domain).
+    pub fn update_attitude(
+        &mut self,
+        state: &VehicleState,
+        sp: &AttitudeSetpoint,
+        dt: f64,
+    ) -> (ControlOutput, Mode) {
+        self.mode = Mode::Attitude;
+        let (m, e) = self.attitude.track(state, sp);
+        let r = so3::rot(&state.q);
+        let w = WrenchCommand {
+            thrust_n: sp.thrust_n,
+            moments: m,
+            r_des: sp.r_des,
+            w_des: sp.w_des,
+            e_r: e,
+            e_w: state.w - r.transpose() * sp.r_des * sp.w_des,
+            psi: so3::attitude_error_function(&r, &sp.r_des),
+            e_x: Vector3::zeros(),
+        };
+        (self.output(&w, dt), self.mode)
+    }
+
+    /// Allocate a wrench to rotor speeds (through the motor-lag compensator).
+    fn output(&mut self, w: &WrenchCommand, dt: f64) -> ControlOutput {
         let alloc = self.allocator.allocate(w.thrust_n, &w.moments);
         let rotor_speeds = self.lag.command(&alloc.rotor_speeds, dt);
-        (
-            ControlOutput {
-                rotor_speeds,
-                thrust_n: w.thrust_n,
-                moments: w.moments,
-                wrench_achieved: alloc.wrench,
-                r_des: w.r_des,
-                w_des: w.w_des,
-                e_r: w.e_r,
-                psi: w.psi,
-                e_x: w.e_x,
-                saturated: alloc.saturated(),
-            },
-            self.mode,
-        )
+        ControlOutput::new(w, &alloc, rotor_speeds)
     }
 }
 

@@ -8,6 +8,8 @@
 //! * [`plan`] / [`PlanRequest`] / [`PlanResult`] — the request/response
 //!   API (serde; usable from an agent command or a CLI).
 //! * [`sample_trajectory`] — samples `(t, p, v, a, thrust)` for plotting.
+//! * [`roll_pass`] — passing a slot by rolling: approach trajectory,
+//!   planned attitude segment, recovery (Mellinger, Michael & Kumar 2012).
 //! * [`fly`] — the agent's "fly through these waypoints" plan (from the
 //!   current reference state) and the per-rotor check of a plan.
 //!
@@ -19,6 +21,7 @@ pub mod fly;
 pub mod min_snap;
 mod node_qp;
 pub mod request;
+pub mod roll_pass;
 pub mod sample;
 pub mod time_allocation;
 
