@@ -673,11 +673,6 @@ impl Onboard {
         self.rapid.on_incident(inc, self.id, coordinator_alive)
     }
 
-    /// Incidents answered (local rules, coordinator).
-    pub fn incidents_answered(&self) -> (u32, u32) {
-        (self.rapid.local, self.rapid.by_coordinator)
-    }
-
     fn respond_to_incident(&mut self, t: f64) {
         if self.mode == Mode::Takeoff {
             return; // finish the takeoff first

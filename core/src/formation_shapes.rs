@@ -60,6 +60,28 @@ pub struct Formation {
     pub yaw_rad: f64,
 }
 
+/// How well a set of positions fits the slots of a formation
+/// ([`Formation::fit`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Fit {
+    /// Largest distance of a robot to its nearest slot, m.
+    pub max_slot_error_m: f64,
+    /// Every robot's nearest slot is a different one.
+    pub bijective: bool,
+    /// Largest relative deviation of a gap between robots on consecutive
+    /// slots from the gap between those slots (closed shapes include the
+    /// gap from the last slot to the first).
+    pub max_spacing_dev: f64,
+}
+
+impl Fit {
+    /// The criterion: every robot within 5 cm of a distinct slot,
+    /// spacing even within 5 %.
+    pub fn converged(&self) -> bool {
+        self.bijective && self.max_slot_error_m <= 0.05 && self.max_spacing_dev <= 0.05
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ShapeError {
     #[error("scale_m must be finite and > 0 (got {0})")]
@@ -72,6 +94,8 @@ pub enum ShapeError {
     RoundedRectangle { aspect: f64, corner: f64 },
     #[error("stand-off: the building box must be finite with min < max, the stand-off distance > 0 and the altitude finite")]
     Standoff,
+    #[error("stand-off: the altitude {altitude_m} m must be above the building's roof ({roof_m} m): the responders fly straight to the positions")]
+    BelowRoof { altitude_m: f64, roof_m: f64 },
 }
 
 impl Formation {
@@ -121,6 +145,53 @@ impl Formation {
             .collect()
     }
 
+    /// How well the positions `p` fit the slots of this formation for
+    /// `p.len()` robots: the convergence measure of the pure harness and of
+    /// the end-to-end tests.
+    pub fn fit(&self, p: &[Vector3<f64>]) -> Fit {
+        let n = p.len();
+        let slots = self.slots(n);
+        let mut nearest = Vec::with_capacity(n);
+        let mut max_err: f64 = 0.0;
+        for q in p {
+            let (k, d) = slots
+                .iter()
+                .enumerate()
+                .map(|(k, s)| (k, (q - s).norm()))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .unwrap_or((0, f64::INFINITY));
+            nearest.push(k);
+            max_err = max_err.max(d);
+        }
+        let mut seen = nearest.clone();
+        seen.sort_unstable();
+        seen.dedup();
+        let bijective = seen.len() == n;
+        let mut max_dev: f64 = if bijective { 0.0 } else { f64::INFINITY };
+        if bijective && n >= 2 {
+            let mut by_slot = vec![Vector3::zeros(); n];
+            for (i, &k) in nearest.iter().enumerate() {
+                by_slot[k] = p[i];
+            }
+            let gaps = if matches!(self.shape, Shape::Line) {
+                n - 1
+            } else {
+                n
+            };
+            for k in 0..gaps {
+                let k1 = (k + 1) % n;
+                let g = (by_slot[k1] - by_slot[k]).norm();
+                let g0 = (slots[k1] - slots[k]).norm();
+                max_dev = max_dev.max((g - g0).abs() / g0);
+            }
+        }
+        Fit {
+            max_slot_error_m: max_err,
+            bijective,
+            max_spacing_dev: max_dev,
+        }
+    }
+
     /// Absolute slot positions, world, m: `c + R_z(ψ) ρ σ_k(n)`.
     pub fn slots(&self, n: usize) -> Vec<Vector3<f64>> {
         self.offsets(n)
@@ -136,7 +207,9 @@ impl Formation {
 /// `d` around the footprint of half sides `(h_x, h_y)`, i.e. scale
 /// `h_x + d`, aspect `(h_y + d)/(h_x + d)`, corner `d/(h_x + d)` (the
 /// seed's rapid-response "positions outside the building", Quadcloud).
-/// Every slot is exactly `d` from the footprint.
+/// Every slot is exactly `d` from the footprint. The altitude must be
+/// above the roof: both responders (CAPT lines, the formation law) fly
+/// straight towards the positions and do not route around the building.
 pub fn standoff(
     min_m: [f64; 3],
     max_m: [f64; 3],
@@ -150,6 +223,12 @@ pub fn standoff(
         && altitude_m.is_finite();
     if !ok {
         return Err(ShapeError::Standoff);
+    }
+    if altitude_m <= max_m[2] {
+        return Err(ShapeError::BelowRoof {
+            altitude_m,
+            roof_m: max_m[2],
+        });
     }
     let hx = 0.5 * (max_m[0] - min_m[0]);
     let hy = 0.5 * (max_m[1] - min_m[1]);
@@ -499,6 +578,13 @@ mod tests {
         assert_eq!(
             standoff([0.0; 3], [1.0; 3], -1.0, 1.0),
             Err(ShapeError::Standoff)
+        );
+        assert_eq!(
+            standoff([0.0; 3], [1.0, 1.0, 1.2], 0.5, 1.2),
+            Err(ShapeError::BelowRoof {
+                altitude_m: 1.2,
+                roof_m: 1.2
+            })
         );
         let f = Formation::new(
             Shape::RoundedRectangle {

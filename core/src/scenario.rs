@@ -942,12 +942,6 @@ impl Scenario {
                     ) {
                         return bad(format!("mission[{i}] (incident): {e}"));
                     }
-                    if *altitude_m <= b.max_m[2] {
-                        return bad(format!(
-                            "mission[{i}] (incident): altitude_m {altitude_m} must be above the building's roof ({} m): the paths to the positions are straight",
-                            b.max_m[2]
-                        ));
-                    }
                 }
                 MissionAction::Formation {
                     scale_m,

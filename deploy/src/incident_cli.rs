@@ -64,13 +64,6 @@ pub fn incident_of(a: &IncidentArgs) -> Result<Incident> {
         radius_m: a.radius,
     };
     swarm_coordinator::incident::dispatch_request(&inc).map_err(|e| anyhow!("incident: {e}"))?;
-    if inc.altitude_m <= inc.building_max_m[2] {
-        bail!(
-            "--altitude {} must be above the roof ({} m)",
-            inc.altitude_m,
-            inc.building_max_m[2]
-        );
-    }
     Ok(inc)
 }
 
@@ -116,7 +109,8 @@ mod tests {
         assert!(e(&["--at", "1,2", "--building", "0,0,0,1,1,1"]).contains("--at"));
         assert!(e(&["--at", "1,2,0"]).contains("--scenario FILE or --building"));
         assert!(e(&["--at", "1,2,0", "--building", "0,0,0,1,1"]).contains("six numbers"));
-        assert!(e(&["--at", "1,2,0", "--building", "0,0,0,1,1,2"]).contains("above the roof"));
+        assert!(e(&["--at", "1,2,0", "--building", "0,0,0,1,1,2"])
+            .contains("above the building's roof"));
         assert!(e(&[
             "--at",
             "1,2,0",

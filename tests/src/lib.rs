@@ -343,69 +343,12 @@ pub mod formation {
     pub use swarm_agent::formation::shapes::standoff;
     pub use swarm_agent::formation::{Formation, Shape};
 
-    /// How well a set of positions fits the slots of a formation.
-    #[derive(Debug, Clone, Copy, PartialEq)]
-    pub struct Fit {
-        /// Largest distance of a robot to its nearest slot, m.
-        pub max_slot_error_m: f64,
-        /// Every robot's nearest slot is a different one.
-        pub bijective: bool,
-        /// Largest relative deviation of a gap between robots on
-        /// consecutive slots from the gap between those slots.
-        pub max_spacing_dev: f64,
-    }
+    pub use swarm_agent::formation::shapes::Fit;
 
-    impl Fit {
-        /// The criterion: within 5 cm of a distinct slot, spacing
-        /// even within 5 %.
-        pub fn converged(&self) -> bool {
-            self.bijective && self.max_slot_error_m <= 0.05 && self.max_spacing_dev <= 0.05
-        }
-    }
-
+    /// [`Formation::fit`] of positions given as arrays.
     pub fn fit(f: &Formation, p: &[[f64; 3]]) -> Fit {
-        let n = p.len();
-        let slots = f.slots(n);
-        let mut nearest = Vec::with_capacity(n);
-        let mut max_err: f64 = 0.0;
-        for q in p {
-            let q = Vector3::from(*q);
-            let (k, d) = slots
-                .iter()
-                .enumerate()
-                .map(|(k, s)| (k, (q - s).norm()))
-                .min_by(|a, b| a.1.total_cmp(&b.1))
-                .unwrap_or((0, f64::INFINITY));
-            nearest.push(k);
-            max_err = max_err.max(d);
-        }
-        let mut seen = nearest.clone();
-        seen.sort_unstable();
-        seen.dedup();
-        let bijective = seen.len() == n;
-        let mut max_dev: f64 = if bijective { 0.0 } else { f64::INFINITY };
-        if bijective && n >= 2 {
-            let mut by_slot = vec![Vector3::zeros(); n];
-            for (i, &k) in nearest.iter().enumerate() {
-                by_slot[k] = Vector3::from(p[i]);
-            }
-            let gaps = if matches!(f.shape, Shape::Line) {
-                n - 1
-            } else {
-                n
-            };
-            for k in 0..gaps {
-                let k1 = (k + 1) % n;
-                let g = (by_slot[k1] - by_slot[k]).norm();
-                let g0 = (slots[k1] - slots[k]).norm();
-                max_dev = max_dev.max((g - g0).abs() / g0);
-            }
-        }
-        Fit {
-            max_slot_error_m: max_err,
-            bijective,
-            max_spacing_dev: max_dev,
-        }
+        let p: Vec<Vector3<f64>> = p.iter().map(|q| Vector3::from(*q)).collect();
+        f.fit(&p)
     }
 
     /// Telemetry rows grouped by time stamp (every robot of one row time).

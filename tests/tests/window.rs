@@ -3,6 +3,8 @@
 //! than its span, rolled to 90° at a planned attitude, the plant checking
 //! its oriented body box against the wall's boxes.
 
+use swarm_core::so3;
+use swarm_core::vehicle::VehicleSpec;
 use swarm_tests::*;
 
 /// The wall of `window.toml`: x range, slot half width (y) and z range, m.
@@ -12,35 +14,12 @@ const SLOT_Z_M: [f64; 2] = [0.9, 2.1];
 /// Hover height before the manoeuvre (the vehicle's start), m.
 const Z0_M: f64 = 1.5;
 
-/// `body_box_m` of a shipped vehicle file.
+/// `body_box_m` of a shipped vehicle file, m.
 fn body_box(vehicle: &str) -> [f64; 3] {
-    let text = std::fs::read_to_string(
-        workspace()
-            .join("sim-plant/vehicles")
-            .join(format!("{vehicle}.toml")),
-    )
-    .unwrap();
-    let line = text
-        .lines()
-        .find(|l| l.trim_start().starts_with("body_box_m"))
-        .expect("body_box_m");
-    let v: Vec<f64> = line[line.find('[').unwrap() + 1..line.find(']').unwrap()]
-        .split(',')
-        .map(|x| x.trim().parse().unwrap())
-        .collect();
-    [v[0], v[1], v[2]]
-}
-
-/// Rotation body → world from Z-Y-X roll, pitch, yaw.
-fn rot(rpy: [f64; 3]) -> [[f64; 3]; 3] {
-    let (sr, cr) = rpy[0].sin_cos();
-    let (sp, cp) = rpy[1].sin_cos();
-    let (sy, cy) = rpy[2].sin_cos();
-    [
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ]
+    match VehicleSpec::resolve(vehicle, &workspace().join("sim-plant/vehicles")) {
+        Ok(VehicleSpec::Multirotor(m)) => m.body_box_m,
+        other => panic!("{vehicle}: not a multirotor file: {other:?}"),
+    }
 }
 
 #[test]
@@ -57,8 +36,9 @@ fn window_is_passed_rolled_to_90_degrees_without_contact_and_ends_in_hover() {
     let (mut peak, mut least, mut clear, mut n) = (0.0f64, f64::INFINITY, f64::INFINITY, 0);
     for r in tel.rows.iter().filter(|r| r.id == 0) {
         let Some(rpy) = r.rpy else { continue };
-        let m = rot(rpy);
-        let ext = |a: usize| (0..3).map(|j| half[j] * m[a][j].abs()).sum::<f64>();
+        // body → world rotation from the Z-Y-X angles of the telemetry
+        let m = so3::rot(&so3::from_rpy(rpy[0], rpy[1], rpy[2]));
+        let ext = |a: usize| (0..3).map(|j| half[j] * m[(a, j)].abs()).sum::<f64>();
         if r.p[0] + ext(0) < WALL_X_M[0] || r.p[0] - ext(0) > WALL_X_M[1] {
             continue;
         }

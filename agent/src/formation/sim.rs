@@ -256,63 +256,12 @@ pub fn connected(p: &[Vector3<f64>], range: f64) -> bool {
 
 /// Convergence measure of a set of positions against the slots of `f` (the
 /// true formation, centred where the leader's reference is).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ShapeFit {
-    /// Largest distance of a robot to its nearest slot, m.
-    pub max_slot_error_m: f64,
-    /// Every robot's nearest slot is a different one.
-    pub bijective: bool,
-    /// Largest relative deviation of a gap between consecutive robots (in
-    /// slot order) from the corresponding gap between slots.
-    pub max_spacing_dev: f64,
-}
-
-pub fn shape_fit(f: &Formation, p: &[Vector3<f64>]) -> ShapeFit {
-    let n = p.len();
-    let slots = f.slots(n);
-    let mut nearest = Vec::with_capacity(n);
-    let mut max_err: f64 = 0.0;
-    for q in p {
-        let (k, d) = slots
-            .iter()
-            .enumerate()
-            .map(|(k, s)| (k, (q - s).norm()))
-            .min_by(|a, b| a.1.total_cmp(&b.1))
-            .unwrap_or((0, f64::INFINITY));
-        nearest.push(k);
-        max_err = max_err.max(d);
-    }
-    let mut seen = nearest.clone();
-    seen.sort();
-    seen.dedup();
-    let bijective = seen.len() == n;
-    let mut max_dev: f64 = 0.0;
-    if bijective && n >= 2 {
-        let mut by_slot = vec![Vector3::zeros(); n];
-        for (i, &k) in nearest.iter().enumerate() {
-            by_slot[k] = p[i];
-        }
-        let closed = !matches!(f.shape, super::shapes::Shape::Line);
-        let gaps = if closed { n } else { n - 1 };
-        for k in 0..gaps {
-            let k1 = (k + 1) % n;
-            let g = (by_slot[k1] - by_slot[k]).norm();
-            let g0 = (slots[k1] - slots[k]).norm();
-            max_dev = max_dev.max((g - g0).abs() / g0);
-        }
-    } else {
-        max_dev = f64::INFINITY;
-    }
-    ShapeFit {
-        max_slot_error_m: max_err,
-        bijective,
-        max_spacing_dev: max_dev,
-    }
+pub fn shape_fit(f: &Formation, p: &[Vector3<f64>]) -> super::shapes::Fit {
+    f.fit(p)
 }
 
 /// The criterion: every robot within 5 cm of a distinct slot and
 /// spacing even within 5 %.
 pub fn converged(f: &Formation, p: &[Vector3<f64>]) -> bool {
-    let s = shape_fit(f, p);
-    s.bijective && s.max_slot_error_m <= 0.05 && s.max_spacing_dev <= 0.05
+    f.fit(p).converged()
 }

@@ -9,7 +9,6 @@ use super::sim::{converged, shape_fit, SwarmSim};
 use nalgebra::Vector3;
 use proptest::prelude::*;
 use swarm_proto::agent_to_agent::NeighbourState;
-use swarm_proto::trajectory::{Segment, Trajectory};
 
 const Z: f64 = 1.0;
 
@@ -138,50 +137,20 @@ fn churn_remove_three_then_add_two_respace_within_8_s() {
     assert!(sim.min_distance >= two_r(&sim.config));
 }
 
-/// A path of 10 m along x: 2 s smooth ramp to 1 m/s, 8 s at 1 m/s, 2 s
-/// smooth ramp down (velocity `V β(τ/T)`, `β` the quintic smoothstep).
-fn ten_metre_path(t0: f64, start: Vector3<f64>) -> Trajectory {
-    let (v, tr): (f64, f64) = (1.0, 2.0);
-    let up = vec![
-        0.0,
-        0.0,
-        0.0,
-        0.0,
-        2.5 * v / tr.powi(3),
-        -3.0 * v / tr.powi(4),
-        v / tr.powi(5),
-    ];
-    let seg = |d: f64, x: Vec<f64>| Segment {
-        duration_s: d,
-        x,
-        y: vec![start.y],
-        z: vec![start.z],
-        yaw: vec![0.0],
-    };
-    let mut x1 = up.clone();
-    x1[0] = start.x;
-    let mut x3: Vec<f64> = up.iter().map(|c| -c).collect();
-    x3[0] = start.x + 0.5 * tr * v + 8.0 * v;
-    x3[1] = v;
-    let tr = Trajectory {
-        t0_s: t0,
-        segments: vec![
-            seg(2.0, x1),
-            seg(8.0, vec![start.x + 0.5 * 2.0 * v, v]),
-            seg(2.0, x3),
-        ],
-    };
-    tr.validate().expect("valid path");
-    tr
-}
-
 #[test]
 fn moving_leader_10_m_at_1_mps_shape_error_rms_below_10_cm() {
     let f = circle(2.0);
     let mut sim = random_swarm(5, f);
     assert!(converge(&mut sim, f, 15.0).is_some());
     sim.run_for(1.0);
-    let path = ten_metre_path(sim.t, f.center_m);
+    // 10 m along x: 2 s smooth ramps to and from 1 m/s, 8 s of cruise
+    let path = crate::formation_mission::cruise_path(
+        sim.t,
+        f.center_m,
+        f.center_m + Vector3::new(10.0, 0.0, 0.0),
+        1.0,
+    )
+    .expect("path");
     assert!((path.eval(path.t_end()).p.x - 10.0).abs() < 1e-9);
     assert!((path.eval(sim.t + 6.0).v.x - 1.0).abs() < 1e-12);
     sim.robots[0].behaviour.set_role(Role::Leader {
