@@ -64,7 +64,7 @@ pub enum Mode {
     /// The estimate became too uncertain for the mission: holding position
     /// on the best estimate (estimator health, [`Health::HoldPosition`]).
     Hold,
-    /// Flying the formation behaviour (issue 6).
+    /// Flying the formation behaviour.
     Formation,
     /// Flying the planned attitude segment of a roll pass (no position loop).
     Attitude,

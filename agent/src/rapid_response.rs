@@ -1,4 +1,4 @@
-//! The agent's side of rapid response (the seed's Quadcloud): what to do
+//! The agent's side of rapid response (after the Quadcloud concept of robot first responders): what to do
 //! with an [`Incident`]. A pure state machine, driven by the onboard loop.
 //!
 //! * Coordinator down (its liveliness token absent when the incident

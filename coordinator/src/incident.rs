@@ -1,4 +1,4 @@
-//! The coordinator's rapid-response incident responder (the seed's
+//! The coordinator's rapid-response incident responder (the
 //! Quadcloud: "the minute a gun shot occurs, the robots take up positions
 //! outside the building"). On an [`Incident`] on `swarm/{ns}/incident` it
 //! places the flying agents on the stand-off positions around the building
@@ -24,7 +24,7 @@ use zenoh::Session;
 /// the dispatched lines, s.
 pub const LEAD_S: f64 = 0.5;
 /// Peak speed of the dispatched lines, m/s (the crazyflie flies the
-/// 2 m/s minimum-snap runs of issue 4 at centimetre accuracy).
+/// 2 m/s minimum-snap runs at centimetre accuracy).
 pub const V_MAX_M_S: f64 = 2.0;
 
 /// The dispatch the coordinator runs for an incident.

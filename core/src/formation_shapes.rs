@@ -206,7 +206,7 @@ impl Formation {
 /// its walls, at `altitude_m`: the rounded rectangle at constant distance
 /// `d` around the footprint of half sides `(h_x, h_y)`, i.e. scale
 /// `h_x + d`, aspect `(h_y + d)/(h_x + d)`, corner `d/(h_x + d)` (the
-/// seed's rapid-response "positions outside the building", Quadcloud).
+/// rapid-response "positions outside the building", Quadcloud).
 /// Every slot is exactly `d` from the footprint. The altitude must be
 /// above the roof: both responders (CAPT lines, the formation law) fly
 /// straight towards the positions and do not route around the building.

@@ -506,7 +506,7 @@ pub enum MissionAction {
         #[serde(default)]
         relative: bool,
     },
-    /// Fly in formation (issue 6; sent to the agents as the operator
+    /// Fly in formation (sent to the agents as the operator
     /// command of the same name). `leaders` carry the absolute reference:
     /// `center_m`, or the straight path from `center_m` to `path_to_m` at
     /// `speed_m_s`. `agents` selects who receives the step.

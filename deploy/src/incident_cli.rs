@@ -1,5 +1,5 @@
 //! `swarm incident --at X,Y,Z (--scenario FILE | --building ...)`: publish
-//! an incident report on `swarm/{ns}/incident` (rapid response, the seed's
+//! an incident report on `swarm/{ns}/incident` (rapid response, the
 //! Quadcloud). The coordinator, when up, dispatches CAPT lines to the
 //! stand-off positions; otherwise the agents fly them on the local rules.
 

@@ -2,7 +2,7 @@
 //!
 //! Every binary takes the CONTRACT's flags (`--ns`, `--connect`, `--listen`,
 //! `--config`) through [`NetArgs`]. Topology (see `docs/ARCHITECTURE.md` and
-//! `../shared/ZENOH-NOTES.md`): one router — the launcher, or a
+//! its "Measured Zenoh facts"): one router — the launcher, or a
 //! `swarm-coordinator --listen E` — and every other process a client of it.
 //! Multicast scouting is always off unless the user's `--config` turns it
 //! on; listeners bind only what `--listen` names; the endpoints are logged at

@@ -68,7 +68,7 @@ pub enum CommandKind {
         #[serde(default)]
         refine_times: bool,
     },
-    /// Fly in formation (issue 6): every agent runs the anonymous,
+    /// Fly in formation: every agent runs the anonymous,
     /// neighbour-relative formation behaviour. Agents listed in `leaders`
     /// carry the absolute reference (`center_m`, or the straight path from
     /// `center_m` to `path_to_m` at `speed_m_s`); the others use only
@@ -184,7 +184,7 @@ impl std::str::FromStr for FormationShape {
     }
 }
 
-/// An incident report on `swarm/{ns}/incident` (the seed's rapid-response
+/// An incident report on `swarm/{ns}/incident` (the rapid-response
 /// team, Quadcloud): the swarm takes positions around `building` at the
 /// horizontal stand-off distance `standoff_m`, at `altitude_m`. With the
 /// coordinator up, it assigns the positions by CAPT and sends each agent

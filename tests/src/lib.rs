@@ -34,7 +34,7 @@ pub fn build() -> &'static PathBuf {
             None => "dev".to_string(),
         };
         let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-        let status = Command::new(cargo)
+        let status = swarm_core::cargo_env::scrub_package_environment(&mut Command::new(cargo))
             .current_dir(workspace())
             // `--workspace --all-targets` resolves features exactly as
             // `cargo test --workspace` does (dev-dependencies included), so
@@ -334,7 +334,7 @@ impl Telemetry {
     }
 }
 
-/// Formation measures on telemetry (issue 6), against the slots of the
+/// Formation measures on telemetry, against the slots of the
 /// agent's own shape code (`swarm_agent::formation::Formation::slots`).
 pub mod formation {
     use super::{Row, Telemetry};

@@ -1,4 +1,4 @@
-//! End-to-end flights of issue 4 (real processes over a private Zenoh
+//! End-to-end aggressive flights (real processes over a private Zenoh
 //! router): the minimum-snap scenario and the recovery scenario.
 
 use swarm_tests::*;

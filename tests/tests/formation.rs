@@ -1,5 +1,5 @@
-//! End-to-end tests of the formation behaviour (issue 6) with real agent
-//! processes: convergence to a circle from random starts, the seed's shape
+//! End-to-end tests of the formation behaviour with real agent
+//! processes: convergence to a circle from random starts, the shape
 //! sequence, re-spacing after killed agents and absorption of started ones,
 //! and a moving formation. Numbers come from the plant's `telemetry.csv`
 //! (true positions, every 20 ms) and the run summary.

@@ -1,4 +1,4 @@
-//! End-to-end tests of the ground robots (issue 7): the real `swarm`,
+//! End-to-end tests of the ground robots: the real `swarm`,
 //! `swarm-plant` and `swarm-agent` processes, the differential-drive robot
 //! stepped in 1 kHz lockstep over a private Zenoh router on loopback.
 //!
@@ -16,7 +16,7 @@ fn f(v: &serde_json::Value) -> f64 {
 const BASE_MIN_M: [f64; 2] = [0.0, 1.4];
 const BASE_MAX_M: [f64; 2] = [0.5, 2.0];
 /// Bound of the EKF's position RMS once calibrated, measured by the pure
-/// match harness over a 3-minute match with slip (≤ 2 cm, issue 7).
+/// match harness over a 3-minute match with slip (≤ 2 cm).
 const EKF_RMS_M: f64 = 0.02;
 
 fn in_base(p: &serde_json::Value, origin: [f64; 2]) -> bool {

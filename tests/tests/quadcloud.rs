@@ -1,4 +1,4 @@
-//! Rapid response (issue 6, the seed's Quadcloud) with real processes: an
+//! Rapid response (after the Quadcloud concept) with real processes: an
 //! incident report next to a building; the swarm takes positions around it
 //! at the stand-off distance. Run twice: with the coordinator (CAPT lines)
 //! and without it (local, anonymous formation rules). Positions are judged

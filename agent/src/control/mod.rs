@@ -1,7 +1,7 @@
 //! Quadrotor controllers and motor allocation (pure: no I/O, no clocks; the
 //! caller passes the time step).
 //!
-//! Frames follow `CONTRACT.md`: world z-up, body x forward / y left / z up,
+//! Frames follow `docs/CONTRACT.md`: world z-up, body x forward / y left / z up,
 //! rotors thrust along +z body, `q` rotates body to world, body rates `w` in
 //! the body frame. All rotation algebra goes through [`swarm_core::so3`].
 //!

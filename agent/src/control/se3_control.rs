@@ -1,6 +1,6 @@
 //! Geometric SE(3) tracking controller (Lee, Leok & McClamroch 2010,
 //! "Geometric tracking control of a quadrotor UAV on SE(3)"; Mellinger &
-//! Kumar 2011), written for the z-up world of `CONTRACT.md`.
+//! Kumar 2011), written for the z-up world of `docs/CONTRACT.md`.
 //!
 //! With `e_x = x − x_d`, `e_v = v − v_d` (Lee eq. 6–7):
 //!

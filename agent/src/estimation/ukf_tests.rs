@@ -2,7 +2,7 @@
 //!
 //! Run with `--release` (the 60 s scenarios are slow at opt-level 1). Each
 //! scenario is seeded, so a failure is reproducible; the tolerances are the
-//! task's physical requirements or χ² bounds, not tuned to the seeds.
+//! task's physical requirements or χ² bounds, not tuned to the implementation.
 
 use nalgebra::{Matrix3, SMatrix, Vector3};
 use rand::{Rng, SeedableRng};

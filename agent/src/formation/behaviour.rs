@@ -81,7 +81,7 @@ pub struct FormationOutput {
 }
 
 /// The formation law proper: velocity-saturated PD towards the slot, plus
-/// the neighbour-separation term of the seed's leader–follower networks
+/// the neighbour-separation term of leader–follower networks
 /// (`S_ij = X_j − X_i` regulated to `σ_j − σ_i`):
 ///
 /// `v_cmd = ĉ̇ + sat_{v_max}( k_p (ĉ + σ_i − p) + k_sep · mean_j[(p_j − p) − (σ_j − σ_i)] )`,

@@ -1,6 +1,6 @@
-//! Anonymous, local, neighbour-relative formation behaviour (issue 6).
+//! Anonymous, local, neighbour-relative formation behaviour.
 //!
-//! The seed's three organising principles are the specification: every
+//! Three organising principles are the specification: every
 //! robot acts on its own (no robot or server assigns it anything), only on
 //! information from neighbours within sensing range, and anonymously (the
 //! neighbour message, [`swarm_proto::agent_to_agent::NeighbourState`], has

@@ -6,7 +6,7 @@
 //! ```text
 //! ΔS = (ΔS_R + ΔS_L)/2                      (eq. 7)
 //! Δθ = (ΔS_R − ΔS_L)/b = R (Δφ_R − Δφ_L)/b   (eq. 8 — a DIFFERENCE; the
-//!                                            transcription's sum is wrong)
+//!                                            report's text has a sum)
 //! x ← x + ΔS cos(θ + Δθ/2)                   (eq. 9, midpoint rule)
 //! y ← y + ΔS sin(θ + Δθ/2)                   (eq. 10)
 //! θ ← θ + Δθ                                 (eq. 11)

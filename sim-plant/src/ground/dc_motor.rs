@@ -1,5 +1,5 @@
 //! Brushed DC motor with gearhead: the electromechanical model of report
-//! §3 (eqs. 1–4), derived here rather than copied (the transcription mixes
+//! §3 (eqs. 1–4), derived here rather than copied (the report as written mixes
 //! the gear ratio and efficiency up).
 //!
 //! Electrical part (armature, voltage `u` saturated at `±U_max`):
