@@ -9,9 +9,11 @@
 //! Nothing here does I/O except the explicit `load` functions that read a
 //! file the caller names.
 
+pub mod cargo_env;
 pub mod diff_drive;
 pub mod faults;
 pub mod formation_shapes;
+pub mod pacing;
 pub mod scenario;
 pub mod so3;
 pub mod vehicle;

@@ -34,7 +34,7 @@ struct RunArgs {
     #[command(flatten)]
     net: NetArgs,
     /// Simulation pacing: `max` (as fast as lockstep allows) or a factor of wall time (`1.0` = real time).
-    #[arg(long, default_value = "max")]
+    #[arg(long, default_value = "max", value_parser = checked_rate)]
     rate: String,
     /// Parent folder of the run folder.
     #[arg(long, default_value = "runs")]
@@ -222,6 +222,11 @@ fn resolve_scenario(s: &str) -> Result<PathBuf> {
         "no scenario '{s}' (not a file; shipped scenarios: {})",
         names.join(", ")
     )
+}
+
+/// `--rate` is checked before anything is spawned (the plant applies it).
+fn checked_rate(s: &str) -> Result<String, String> {
+    swarm_core::pacing::Rate::parse(s).map(|_| s.to_string())
 }
 
 fn fmt(x: Option<f64>, scale: f64, digits: usize) -> String {

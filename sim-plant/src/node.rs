@@ -5,8 +5,12 @@
 //! every member's [`Actuators`] for that tick (or the deadline), score and
 //! log the tick, then advance the physics `physics_hz / control_hz` RK4
 //! steps with the commands held, sampling the sensors at every physics step.
-//! `--rate max` runs as fast as the barrier allows; `--rate 1.0` paces the
-//! same loop to the wall clock (the deadline is then the tick's wall time).
+//! `--rate max` runs as fast as the barrier allows; `--rate F` paces the
+//! same loop to F times the wall clock: after each tick the loop waits until
+//! that tick's simulation time is due (`t / F` after the first tick). Every
+//! member gets the same deadline (`sim.tick_timeout_ms`) at any pace, so the
+//! pace never changes what is simulated: a slow agent makes a paced run fall
+//! behind the wall clock (its `realtime_factor` shows it), never miss ticks.
 
 use crate::ground_world::{self, GroundWorld};
 use crate::lockstep::Barrier;
@@ -20,6 +24,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
+use swarm_core::pacing::Rate;
 use swarm_core::scenario::{EstimatorKind, Scenario};
 use swarm_core::so3;
 use swarm_core::vehicle::{default_vehicle_dir, MultirotorParams, VehicleSpec};
@@ -55,22 +60,19 @@ pub struct RunArgs {
     pub vehicles: Option<PathBuf>,
 }
 
-/// Pacing of the simulation loop.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Rate {
-    Max,
-    Factor(f64),
+/// `--rate F`: hold the loop until simulation time `t` is due on the wall
+/// clock, `run_wall_start + t / F` (an absolute target, so waits do not
+/// accumulate drift). A loop that is behind does not wait; `--rate max`
+/// never waits.
+async fn pace(rate: Rate, run_wall_start: Instant, t: f64) {
+    if let Some(due_s) = rate.wall_due_s(t) {
+        let due = run_wall_start + Duration::from_secs_f64(due_s);
+        if due > Instant::now() {
+            tokio::time::sleep_until(tokio::time::Instant::from_std(due)).await;
+        }
+    }
 }
 
-pub fn parse_rate(s: &str) -> Result<Rate> {
-    if s == "max" {
-        return Ok(Rate::Max);
-    }
-    match s.parse::<f64>() {
-        Ok(f) if f.is_finite() && f > 0.0 => Ok(Rate::Factor(f)),
-        _ => bail!("--rate must be `max` or a positive number, got '{s}'"),
-    }
-}
 
 enum Input {
     Actuators(String, Vec<u8>),
@@ -104,7 +106,7 @@ fn event_kind(e: &WorldEvent) -> EventKind {
 }
 
 pub async fn run(args: RunArgs) -> Result<PlantReport> {
-    let rate = parse_rate(&args.rate)?;
+    let rate = Rate::parse(&args.rate).map_err(|e| anyhow!(e))?;
     let scenario = Scenario::load(&args.scenario)?;
     let sim = scenario.sim.clone();
     let dt_phys = 1.0 / sim.physics_hz;
@@ -492,14 +494,9 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
                 .await
                 .map_err(|e| anyhow!("publishing sensors: {e}"))?;
         }
-        // barrier
-        let deadline = match rate {
-            Rate::Max => tokio::time::Instant::now() + tick_timeout,
-            Rate::Factor(f) => {
-                let target = run_wall_start + Duration::from_secs_f64((t + dt_ctrl) / f);
-                tokio::time::Instant::from_std(target.max(Instant::now()))
-            }
-        };
+        // barrier: every member gets the full tick deadline whatever the
+        // pace, so the pace never changes the run (see `pace` below)
+        let deadline = tokio::time::Instant::now() + tick_timeout;
         while !barrier.complete(tick) {
             match tokio::time::timeout_at(deadline, rx.recv()).await {
                 Ok(Some(input)) => handle!(input),
@@ -622,6 +619,7 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
         }
         tick += 1;
         t = tick as f64 * dt_ctrl;
+        pace(rate, run_wall_start, t).await;
         if t >= next_clock_t {
             next_clock_t = t + 0.1;
             let c = Clock {
@@ -784,3 +782,4 @@ fn percentiles(v: &mut [f64]) -> Option<swarm_proto::plant::Percentiles> {
 fn finite(x: f64) -> Option<f64> {
     x.is_finite().then_some(x)
 }
+
