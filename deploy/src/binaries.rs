@@ -43,7 +43,7 @@ pub fn ensure_built(skip: bool) -> Result<()> {
     let workspace = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
     eprintln!("building swarm-plant, swarm-agent, swarm-coordinator (profile {profile}) ...");
-    let status = Command::new(cargo)
+    let status = swarm_core::cargo_env::scrub_package_environment(&mut Command::new(cargo))
         .current_dir(&workspace)
         .args(["build", "--profile", &profile, "--quiet"])
         .args([
