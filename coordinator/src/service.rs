@@ -1,6 +1,7 @@
 //! The coordinator's Zenoh service: a liveliness token, the CAPT queryable
-//! `swarm/{ns}/coordinator/capt` (CONTRACT.md) and the health queryable
-//! `swarm/{ns}/coordinator/health`.
+//! `swarm/{ns}/coordinator/capt` (docs/CONTRACT.md) and the health queryable
+//! `swarm/{ns}/coordinator/health` (uptime, what it serves, the solves
+//! running now).
 //!
 //! Query callbacks only copy the payload and hand it to our own tokio
 //! runtime; the solver runs on tokio's blocking pool, at most
@@ -10,6 +11,7 @@
 
 use crate::query::{answer, QueryConfig};
 use anyhow::{anyhow, Context, Result};
+use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 use swarm_net::NetArgs;
@@ -35,7 +37,8 @@ pub struct CoordinatorArgs {
     /// Largest CAPT request payload, bytes.
     #[arg(long, default_value_t = crate::query::DEFAULT_MAX_PAYLOAD_BYTES)]
     pub max_payload_bytes: usize,
-    /// Solves run at the same time (default: the number of cores).
+    /// Solves run at the same time (default: the number of cores, at least
+    /// 2, so that a small query never queues behind one big solve).
     #[arg(long)]
     pub max_concurrent: Option<usize>,
 }
@@ -54,9 +57,16 @@ pub async fn run(args: CoordinatorArgs) -> Result<()> {
     let config = Arc::new(config);
     let permits = args
         .max_concurrent
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()))
+        .unwrap_or_else(|| {
+            std::thread::available_parallelism()
+                .map_or(2, |n| n.get())
+                .max(2)
+        })
         .max(1);
     let solves = Arc::new(Semaphore::new(permits));
+    // solves running now (the health reply reports it)
+    let running = Arc::new(AtomicU32::new(0));
+    let health_running = running.clone();
 
     let capt_key = keys.coordinator_capt();
     let health_key = keys.coordinator_health();
@@ -70,14 +80,17 @@ pub async fn run(args: CoordinatorArgs) -> Result<()> {
                 .payload()
                 .map(|p| p.to_bytes().into_owned())
                 .unwrap_or_default();
-            let (config, solves) = (config.clone(), solves.clone());
+            let (config, solves, running) = (config.clone(), solves.clone(), running.clone());
             capt_rt.spawn(async move {
                 let received = Instant::now();
                 let outcome = match solves.acquire_owned().await {
                     Ok(permit) => {
                         let solved = tokio::task::spawn_blocking(move || {
                             let _permit = permit;
-                            answer(&bytes, &config)
+                            running.fetch_add(1, Ordering::SeqCst);
+                            let answer = answer(&bytes, &config);
+                            running.fetch_sub(1, Ordering::SeqCst);
+                            answer
                         })
                         .await;
                         solved.unwrap_or_else(|e| Err(format!("internal error: solver task: {e}")))
@@ -128,6 +141,7 @@ pub async fn run(args: CoordinatorArgs) -> Result<()> {
                 version: env!("CARGO_PKG_VERSION").into(),
                 uptime_s: started.elapsed().as_secs_f64(),
                 serves: serves.clone(),
+                solves_in_progress: health_running.load(Ordering::SeqCst),
             };
             let key = q.key_expr().clone();
             health_rt.spawn(async move {

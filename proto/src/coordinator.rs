@@ -51,4 +51,8 @@ pub struct Health {
     pub uptime_s: f64,
     /// What this coordinator serves (names of its queryables).
     pub serves: Vec<String>,
+    /// CAPT solves running at the moment of the reply (absent from older
+    /// coordinators: read as 0).
+    #[serde(default)]
+    pub solves_in_progress: u32,
 }

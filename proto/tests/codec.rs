@@ -288,6 +288,7 @@ fn all_encoded() -> Vec<(&'static str, Vec<u8>)> {
                 version: "0".into(),
                 uptime_s: 1.0,
                 serves: vec![],
+                solves_in_progress: 1,
             }),
         ),
     ];

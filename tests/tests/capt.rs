@@ -1,5 +1,5 @@
-//! End-to-end tests of the coordinator's CAPT service (issue 5): the
-//! queryable of CONTRACT.md from the `swarm query` CLI and from Python, and
+//! End-to-end tests of the coordinator's CAPT service: the
+//! queryable of docs/CONTRACT.md from the `swarm query` CLI and from Python, and
 //! CAPT flights of real agent processes dispatched by the launcher and by
 //! `swarm capt`.
 
@@ -152,33 +152,16 @@ fn capt_query_answers_refuses_with_reasons_and_serves_concurrently() {
         );
     }
 
-    // 10,000 robots are accepted; a small query sent while the big one is
-    // solving is answered first (the solver runs off the Zenoh runtime)
+    // 10,000 robots are accepted and certified
     let n = 10_000;
     let big = write_request(
         &dir,
         "big.json",
         serde_json::json!({"starts": cloud(n, 1), "goals": cloud(n, 2), "radius": 0.001, "v_max": 1.0}),
     );
-    let t0 = Instant::now();
-    let big_child = c
-        .swarm(&["query", "capt", "--request", &big.display().to_string()])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(Duration::from_millis(300));
-    let small = c.query(&ok);
-    let small_done = t0.elapsed();
-    assert!(small.status.success());
-    let big_out = big_child.wait_with_output().unwrap();
-    let big_done = t0.elapsed();
-    assert!(
-        big_out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&big_out.stderr)
-    );
-    let r: serde_json::Value = serde_json::from_slice(&big_out.stdout).unwrap();
+    let out = c.query(&big);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let a: Vec<u64> = r["assignment"]
         .as_array()
         .unwrap()
@@ -191,17 +174,9 @@ fn capt_query_answers_refuses_with_reasons_and_serves_concurrently() {
         seen[j as usize] = true;
     }
     assert_eq!(r["certified"], true, "10,000 robots not certified");
-    let solve_s = f(&r["solve_time_s"]);
-    eprintln!(
-        "10,000 robots: solve {solve_s:.2} s, small query answered after {small_done:?}, big after {big_done:?}"
-    );
-    // only meaningful when the big solve is long enough to overlap
-    if solve_s > 1.0 {
-        assert!(
-            small_done < big_done,
-            "the small query waited for the big one"
-        );
-    }
+    eprintln!("10,000 robots: solve {:.2} s", f(&r["solve_time_s"]));
+
+    small_query_is_answered_while_a_big_solve_runs(&dir, &ok);
 
     // beyond the configured limit: a clear refusal
     let c2 = Coordinator::start("captlim", &["--max-robots", "3"]);
@@ -214,57 +189,130 @@ fn capt_query_answers_refuses_with_reasons_and_serves_concurrently() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("too large"));
 }
 
+/// `solves_in_progress` of the coordinator's health reply.
+fn solves_in_progress(c: &Coordinator) -> u64 {
+    let out = c
+        .swarm(&["query", "health", "--timeout", "2"])
+        .output()
+        .expect("running swarm query health");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let h: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    h["solves_in_progress"]
+        .as_u64()
+        .unwrap_or_else(|| panic!("no solves_in_progress in {h}"))
+}
+
+/// The solver runs off the Zenoh runtime: a small query sent while a big
+/// solve runs is answered before the big one ends. The overlap is
+/// established from the coordinator's own account, not from timing: the big
+/// solve is seen running (health) before the small query is sent and still
+/// running after its reply came back. If the big solve ended too soon on
+/// this machine to overlap, the request grows (×2, up to 160,000 robots)
+/// until it does, so the check holds on any machine speed.
+fn small_query_is_answered_while_a_big_solve_runs(dir: &Path, small: &Path) {
+    let c = Coordinator::start(
+        "captbig",
+        &["--max-robots", "200000", "--max-goals", "200000", "--max-payload-bytes", "64000000"],
+    );
+    let mut n = 20_000;
+    loop {
+        let big = write_request(
+            dir,
+            &format!("big{n}.json"),
+            serde_json::json!({"starts": cloud(n, 11), "goals": cloud(n, 12), "radius": 0.0001}),
+        );
+        let mut big_child = c
+            .swarm(&["query", "capt", "--request", &big.display().to_string(), "--timeout", "600"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        // wait until the coordinator reports the big solve running
+        let mut seen_running = false;
+        while big_child.try_wait().unwrap().is_none() {
+            if solves_in_progress(&c) >= 1 {
+                seen_running = true;
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let overlapped = seen_running && {
+            let t0 = Instant::now();
+            let out = c.query(small);
+            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+            let small_s = t0.elapsed().as_secs_f64();
+            let still = solves_in_progress(&c) >= 1 && big_child.try_wait().unwrap().is_none();
+            eprintln!("{n} robots solving: small query answered in {small_s:.3} s, big still running: {still}");
+            still
+        };
+        let out = big_child.wait_with_output().unwrap();
+        assert!(out.status.success(), "{n} robots: {}", String::from_utf8_lossy(&out.stderr));
+        if overlapped {
+            return;
+        }
+        assert!(
+            n < 160_000,
+            "a {n}-robot solve ended before a small query could be sent beside it"
+        );
+        n *= 2;
+    }
+}
+
+/// Opt-out for machines without Python: `SWARM_SKIP_PYTHON=1` skips the
+/// Python interoperability test (it says so on stderr); anything else runs it.
+const SKIP_PYTHON: &str = "SWARM_SKIP_PYTHON";
+
 /// A virtual environment with the example's requirements, cached in the
-/// target folder; `None` when Python or the packages are unavailable.
-fn python_with_requirements() -> Option<PathBuf> {
+/// target folder. Python 3 with `venv` and a reachable package index are
+/// required: without them this fails with what to install.
+fn python_with_requirements() -> Result<PathBuf> {
     let venv = bin_dir().join("py-examples-venv");
     let python = venv.join("bin/python");
     let marker = venv.join("requirements.ok");
     let req = workspace().join("docs/examples/requirements.txt");
-    let wanted = std::fs::read_to_string(&req).ok()?;
+    let wanted = std::fs::read_to_string(&req).with_context(|| format!("reading {}", req.display()))?;
     if std::fs::read_to_string(&marker).ok().as_deref() == Some(wanted.as_str()) {
-        return Some(python);
+        return Ok(python);
     }
+    let hint = format!(
+        "install Python 3 with venv and pip (Debian: apt-get install python3-venv python3-pip), \
+         or set {SKIP_PYTHON}=1 to skip this test"
+    );
     let made = Command::new("python3")
-        .args(["-m", "venv"])
+        .args(["-m", "venv", "--clear"])
         .arg(&venv)
-        .status()
-        .map(|s| s.success())
-        .unwrap_or(false);
-    if !made {
-        eprintln!("SKIP: python3 with venv is not available");
-        return None;
-    }
+        .output()
+        .with_context(|| format!("python3 not found: {hint}"))?;
+    anyhow::ensure!(
+        made.status.success(),
+        "python3 -m venv failed ({}): {hint}\n{}",
+        made.status,
+        String::from_utf8_lossy(&made.stderr)
+    );
     let installed = Command::new(&python)
-        .args([
-            "-m",
-            "pip",
-            "install",
-            "--quiet",
-            "--disable-pip-version-check",
-            "-r",
-        ])
+        .args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check", "-r"])
         .arg(&req)
-        .status()
-        .map(|s| s.success())
-        .unwrap_or(false);
-    if !installed {
-        eprintln!(
-            "SKIP: pip could not install {} (no package index?)",
-            req.display()
-        );
-        return None;
-    }
-    std::fs::write(&marker, wanted).ok()?;
-    Some(python)
+        .output()
+        .context("running pip in the venv")?;
+    anyhow::ensure!(
+        installed.status.success(),
+        "pip could not install {} ({}); a package index must be reachable, or set {SKIP_PYTHON}=1\n{}",
+        req.display(),
+        installed.status,
+        String::from_utf8_lossy(&installed.stderr)
+    );
+    std::fs::write(&marker, wanted)?;
+    Ok(python)
 }
 
 #[test]
 fn the_python_example_queries_the_service() {
     build();
-    let Some(python) = python_with_requirements() else {
+    if std::env::var(SKIP_PYTHON).is_ok_and(|v| v == "1") {
+        eprintln!("{SKIP_PYTHON}=1: the Python interoperability test is skipped");
         return;
-    };
+    }
+    let python = python_with_requirements().unwrap_or_else(|e| panic!("{e:#}"));
     let c = Coordinator::start("capty", &[]);
     let example = workspace().join("docs/examples/capt_query.py");
     let run = |bad: bool| {
