@@ -9,6 +9,9 @@
 //! lockstep barrier with a `Join` message repeated until the first frame
 //! arrives, and exits 0 when the plant leaves after having been seen.
 
+use crate::command_limits::{
+    check_frame_order, CommandLimits, MAX_COMMAND_BYTES, MAX_INCIDENT_BYTES, MAX_NEIGHBOUR_BYTES,
+};
 use crate::vehicle_onboard::VehicleOnboard;
 use anyhow::{anyhow, bail, Context, Result};
 use std::path::PathBuf;
@@ -21,7 +24,9 @@ use swarm_proto::agent_to_plant::{Actuators, AgentToPlant, Join};
 use swarm_proto::keys::{CellDims, CellIndex};
 use swarm_proto::operator::AgentCommand;
 use swarm_proto::plant_to_agent::SensorFrame;
-use swarm_proto::{encode, DecodeStats, SCHEMA_VERSION};
+use swarm_proto::plausible::{self, MAX_FRAME_BYTES};
+use swarm_proto::{encode, DecodeStats, RejectClass, SCHEMA_VERSION};
+use std::sync::atomic::{AtomicU64, Ordering};
 use tokio::sync::mpsc;
 use zenoh::qos::CongestionControl;
 use zenoh::sample::SampleKind;
@@ -72,10 +77,14 @@ struct NeighbourInbox {
     received: u64,
     dropped: u64,
     malformed: u64,
+    /// Refused neighbour messages, by class.
+    stats: DecodeStats,
 }
 
 enum Input {
     Command(String, Vec<u8>),
+    /// A payload on `key` of this many bytes, too large to be looked at.
+    Oversize(String, usize),
     PlantAlive(bool),
     CoordinatorAlive(bool),
     Incident(String, Vec<u8>),
@@ -97,6 +106,8 @@ struct Tick {
     cell: Option<CellIndex>,
     /// Simulation times of the first and last formation message sent, s.
     formation_span: Option<(f64, f64)>,
+    /// Tick and time of the last sensor frame accepted.
+    last_frame: Option<(u64, f64)>,
 }
 
 /// CPU time (user + system) of this process so far, s (Linux
@@ -125,6 +136,15 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     let dir = args.vehicles.clone().unwrap_or_else(default_vehicle_dir);
     let spec = VehicleSpec::resolve(&entry.vehicle, &dir)?;
     let vehicle_name = spec.name().to_string();
+    let limits = std::sync::Arc::new(CommandLimits::new(
+        &scenario,
+        match &spec {
+            VehicleSpec::Multirotor(m) => Some(m),
+            _ => None,
+        },
+    ));
+    // simulation time of the last accepted sensor frame (f64 bits; NaN: none yet)
+    let now_bits = std::sync::Arc::new(AtomicU64::new(f64::NAN.to_bits()));
     let onboard = VehicleOnboard::new(&scenario, &entry, spec)
         .map_err(|e| anyhow!("agent {}: building the onboard software: {e}", args.id))?;
 
@@ -140,10 +160,12 @@ pub async fn run(args: AgentArgs) -> Result<()> {
             session
                 .declare_subscriber(&key)
                 .callback(move |s| {
-                    let _ = t2.send(Input::Command(
-                        k2.clone(),
-                        s.payload().to_bytes().into_owned(),
-                    ));
+                    let n = s.payload().len();
+                    let _ = t2.send(if n > MAX_COMMAND_BYTES {
+                        Input::Oversize(k2.clone(), n)
+                    } else {
+                        Input::Command(k2.clone(), s.payload().to_bytes().into_owned())
+                    });
                 })
                 .await
                 .map_err(|e| anyhow!("subscribing {key}: {e}"))?,
@@ -174,10 +196,12 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     let _incidents = session
         .declare_subscriber(&incident_key)
         .callback(move |s| {
-            let _ = t5.send(Input::Incident(
-                k5.clone(),
-                s.payload().to_bytes().into_owned(),
-            ));
+            let n = s.payload().len();
+            let _ = t5.send(if n > MAX_INCIDENT_BYTES {
+                Input::Oversize(k5.clone(), n)
+            } else {
+                Input::Incident(k5.clone(), s.payload().to_bytes().into_owned())
+            });
         })
         .await
         .map_err(|e| anyhow!("subscribing {incident_key}: {e}"))?;
@@ -208,6 +232,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         ticks: 0,
         cell: None,
         formation_span: None,
+        last_frame: None,
     }));
     let inbox = std::sync::Arc::new(std::sync::Mutex::new(NeighbourInbox::default()));
     let cell_m = tick
@@ -228,19 +253,34 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         args.id,
     );
     let (inbox1, session1, keys1) = (inbox.clone(), session.clone(), keys.clone());
+    let now1 = now_bits.clone();
     let _sensors = session
         .declare_subscriber(&sensors_key)
         .callback(move |s| {
             let Ok(mut g) = tick1.lock() else { return };
+            if s.payload().len() > MAX_FRAME_BYTES {
+                let n = s.payload().len();
+                g.stats.reject(&key1, RejectClass::TooLarge, &format!("sensor frame of {n} bytes"));
+                return;
+            }
             let bytes = s.payload().to_bytes();
             let Some(frame) = g.stats.decode::<SensorFrame>(&key1, &bytes) else {
                 return;
             };
-            if frame.id != id || !frame.t.is_finite() || frame.dt.is_nan() || frame.dt <= 0.0 {
-                g.stats
-                    .record(&key1, &"frame for another id or with bad time");
+            let checked = if frame.id != id {
+                Err(plausible::Refusal::new(
+                    RejectClass::WrongId,
+                    format!("sensor frame for id {} on agent {id}'s key", frame.id),
+                ))
+            } else {
+                plausible::sensor_frame(&frame).and_then(|()| check_frame_order(g.last_frame, &frame))
+            };
+            if let Err(r) = checked {
+                g.stats.reject(&key1, r.class, &r.reason);
                 return;
             }
+            g.last_frame = Some((frame.tick, frame.t));
+            now1.store(frame.t.to_bits(), Ordering::Release);
             g.ticks += 1;
             let fresh: Vec<NeighbourState> = match inbox1.lock() {
                 Ok(mut b) => b.msgs.drain(..).collect(),
@@ -303,22 +343,36 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         .map_err(|e| anyhow!("subscribing {sensors_key}: {e}"))?;
     // Neighbour subscriptions: the callback only decodes and buffers; the
     // tick judges freshness by the messages' time stamps.
+    // Messages are checked here, before buffering, so that a flood of bad
+    // ones cannot push the good ones out of the buffer.
     let neighbour_cb = {
-        let inbox = inbox.clone();
+        let (inbox, limits, now_bits) = (inbox.clone(), limits.clone(), now_bits.clone());
         move |s: zenoh::sample::Sample| {
-            let msg = swarm_proto::decode::<NeighbourState>(&s.payload().to_bytes());
+            let n = s.payload().len();
             let Ok(mut b) = inbox.lock() else { return };
             b.received += 1;
-            match msg {
-                Ok(m) => {
-                    if b.msgs.len() >= NEIGHBOUR_BUFFER {
-                        b.msgs.pop_front();
-                        b.dropped += 1;
-                    }
-                    b.msgs.push_back(m);
-                }
-                Err(_) => b.malformed += 1,
+            let key = s.key_expr().as_str();
+            if n > MAX_NEIGHBOUR_BYTES {
+                b.malformed += 1;
+                b.stats
+                    .reject(key, RejectClass::TooLarge, &format!("neighbour message of {n} bytes"));
+                return;
             }
+            let Some(m) = b.stats.decode::<NeighbourState>(key, &s.payload().to_bytes()) else {
+                b.malformed += 1;
+                return;
+            };
+            let now = f64::from_bits(now_bits.load(Ordering::Acquire));
+            if let Err(r) = limits.check_neighbour(&m, (!now.is_nan()).then_some(now)) {
+                b.malformed += 1;
+                b.stats.reject(key, r.class, &r.reason);
+                return;
+            }
+            if b.msgs.len() >= NEIGHBOUR_BUFFER {
+                b.msgs.pop_front();
+                b.dropped += 1;
+            }
+            b.msgs.push_back(m);
         }
     };
     let mut neighbour_subs = Vec::new();
@@ -384,11 +438,15 @@ pub async fn run(args: AgentArgs) -> Result<()> {
                         }
                     }
                     Input::Fatal(e) => { failure = Some(e); break; }
+                    Input::Oversize(key, n) => {
+                        let Ok(mut g) = tick.lock() else { break };
+                        g.stats.reject(&key, RejectClass::TooLarge, &format!("payload of {n} bytes"));
+                    }
                     Input::Command(key, bytes) => {
                         let Ok(mut g) = tick.lock() else { break };
                         if let Some(cmd) = g.stats.decode::<AgentCommand>(&key, &bytes) {
-                            if let Err(e) = g.onboard.command(cmd.at_t, cmd.command) {
-                                tracing::warn!(key, reason = %e, "command rejected");
+                            if let Err(r) = g.onboard.command(cmd.at_t, cmd.command) {
+                                g.stats.reject(&key, r.class, &format!("command refused: {}", r.reason));
                             }
                         }
                     }
@@ -396,6 +454,10 @@ pub async fn run(args: AgentArgs) -> Result<()> {
                     Input::Incident(key, bytes) => {
                         let Ok(mut g) = tick.lock() else { break };
                         if let Some(inc) = g.stats.decode::<swarm_proto::operator::Incident>(&key, &bytes) {
+                            if let Err(r) = limits.check_incident(&inc) {
+                                g.stats.reject(&key, r.class, &format!("incident refused: {}", r.reason));
+                                continue;
+                            }
                             match g.onboard.incident(&inc, coordinator_alive) {
                                 Ok(()) => tracing::info!(coordinator_alive, p = ?inc.p_m, "incident received"),
                                 Err(e) => tracing::warn!(reason = %e, "incident not answered"),
@@ -431,9 +493,12 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         );
     }
     if let Ok(g) = tick.lock() {
-        if g.stats.total() > 0 {
-            tracing::warn!(dropped = g.stats.total(), "malformed messages dropped");
+        let mut all = DecodeStats::default();
+        all.merge(&g.stats);
+        if let Ok(b) = inbox.lock() {
+            all.merge(&b.stats);
         }
+        swarm_proto::codec::log_rejections(&all);
         if let Some(f) = g.onboard.filter_stats() {
             tracing::info!(
                 mocap_fused = f.mocap.fused,

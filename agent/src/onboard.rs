@@ -6,6 +6,7 @@
 //! bytes. Mission steps of the scenario are queued with their simulation
 //! times; operator commands arrive through [`Onboard::command`].
 
+use crate::command_limits::CommandLimits;
 use crate::control::{
     ControlError, Mode as ControlMode, Se3Gains, Supervisor, SupervisorConfig, VehicleState,
 };
@@ -30,7 +31,8 @@ use swarm_proto::agent_to_plant::{ActuatorCommand, Telemetry};
 use swarm_proto::operator::{CommandKind, CommandWaypoint, FormationShape, RollPass};
 use swarm_proto::plant_to_agent::SensorFrame;
 use swarm_proto::trajectory::{FlatOutputs, Trajectory};
-use swarm_proto::SCHEMA_VERSION;
+use swarm_proto::plausible::Refusal;
+use swarm_proto::{RejectClass, SCHEMA_VERSION};
 
 /// Height below the ground the landing trajectory aims at, m, so that the
 /// vehicle settles on the ground with a small downward push.
@@ -45,7 +47,9 @@ const LANDED_SPEED_M_S: f64 = 0.05;
 /// Descent speed of a landing the estimator's health forces, m/s.
 const HEALTH_LAND_SPEED_M_S: f64 = 0.4;
 /// Largest number of waypoints of one `fly_waypoints` command.
-const MAX_FLY_WAYPOINTS: usize = 1000;
+const MAX_FLY_WAYPOINTS: usize = crate::command_limits::MAX_WAYPOINTS;
+/// Largest number of operator commands waiting for their `at_t`.
+pub const MAX_QUEUED_COMMANDS: usize = 1024;
 
 /// The agent's flight mode. The published `mode` string is this mode's,
 /// except while the controller supervisor is not tracking the reference:
@@ -136,6 +140,8 @@ pub struct Onboard {
     /// The attitude segment of a roll pass whose approach is being flown
     /// (or, in [`Mode::Attitude`], the segment being flown).
     manoeuvre: Option<AttitudeSegment>,
+    /// Physical limits every operator command is checked against.
+    limits: CommandLimits,
 }
 
 /// A queued mission step as an operator command for this agent, with
@@ -463,7 +469,6 @@ impl Onboard {
         };
         Ok(Self {
             id: entry.id,
-            params,
             start: Vector3::from(entry.p),
             start_yaw: entry.yaw,
             estimator,
@@ -483,6 +488,8 @@ impl Onboard {
             formation: FormationMission::new(entry.id, formation_config(scenario)?)?,
             rapid: RapidResponse::default(),
             manoeuvre: None,
+            limits: CommandLimits::new(scenario, Some(&params)),
+            params,
         })
     }
 
@@ -521,9 +528,30 @@ impl Onboard {
         self.rejected_commands
     }
 
-    /// Queue an operator command (`at_t` in simulation time; `None` = next tick).
-    pub fn command(&mut self, at_t: Option<f64>, cmd: CommandKind) -> Result<(), String> {
-        if let Err(e) = validate_command(&cmd) {
+    /// Queue an operator command (`at_t` in simulation time; `None` = next
+    /// tick) once it passed the physical limits ([`crate::command_limits`],
+    /// from where the vehicle is now) and [`validate_command`]; a refused
+    /// command changes nothing.
+    pub fn command(&mut self, at_t: Option<f64>, cmd: CommandKind) -> Result<(), Refusal> {
+        let from: [f64; 3] = self.here().0.into();
+        let checked = self
+            .limits
+            .check_at(at_t)
+            .and_then(|()| self.limits.check(&cmd, from))
+            .and_then(|()| {
+                validate_command(&cmd).map_err(|e| Refusal::new(RejectClass::OutOfRange, e))
+            })
+            .and_then(|()| {
+                if self.queue.len() >= MAX_QUEUED_COMMANDS {
+                    Err(Refusal::new(
+                        RejectClass::TooLarge,
+                        format!("{MAX_QUEUED_COMMANDS} commands already queued"),
+                    ))
+                } else {
+                    Ok(())
+                }
+            });
+        if let Err(e) = checked {
             self.rejected_commands += 1;
             return Err(e);
         }
@@ -1060,5 +1088,66 @@ mod formation_table_tests {
     fn an_unknown_formation_key_is_a_named_error() {
         let e = formation_config(&scenario("[formation]\nsensing_range = 3.0")).unwrap_err();
         assert!(e.to_string().contains("sensing_range"), "{e}");
+    }
+}
+
+#[cfg(test)]
+mod command_limit_tests {
+    use super::*;
+    use std::path::Path;
+    use swarm_core::vehicle::{default_vehicle_dir, VehicleSpec};
+
+    /// A crazyflie hovering at 1 m (started in the air).
+    fn onboard() -> Onboard {
+        let text = "name = \"t\"\nduration_s = 10.0\n[[vehicles]]\nid = 0\nvehicle = \"crazyflie\"\np = [0.0, 0.0, 1.0]\n";
+        let s = Scenario::from_toml(text, Path::new("t.toml")).unwrap();
+        let VehicleSpec::Multirotor(params) =
+            VehicleSpec::resolve("crazyflie", &default_vehicle_dir()).unwrap()
+        else {
+            panic!("crazyflie is a multirotor")
+        };
+        Onboard::new(&s, &s.vehicles[0], params).unwrap()
+    }
+
+    #[test]
+    fn the_absurd_broadcast_go_to_is_refused_and_changes_nothing() {
+        let mut o = onboard();
+        let queued = o.queue.len();
+        let r = o
+            .command(
+                None,
+                CommandKind::GoTo {
+                    p: [1e300, -1e300, 1e300],
+                    yaw: 0.0,
+                    duration_s: 1e-300,
+                },
+            )
+            .unwrap_err();
+        assert_eq!(r.class, RejectClass::OutOfRange, "{r}");
+        assert_eq!((o.queue.len(), o.rejected_commands()), (queued, 1));
+        // a NaN at_t would sit at the head of the queue for ever
+        let r = o.command(Some(f64::NAN), CommandKind::Hover).unwrap_err();
+        assert_eq!(r.class, RejectClass::NonFinite);
+        // a sane one is queued
+        o.command(
+            Some(2.0),
+            CommandKind::GoTo {
+                p: [1.0, 0.0, 1.0],
+                yaw: 0.0,
+                duration_s: 2.0,
+            },
+        )
+        .unwrap();
+        assert_eq!(o.queue.len(), queued + 1);
+    }
+
+    #[test]
+    fn the_queue_is_bounded() {
+        let mut o = onboard();
+        while o.queue.len() < MAX_QUEUED_COMMANDS {
+            o.command(Some(5.0), CommandKind::Hover).unwrap();
+        }
+        let r = o.command(Some(5.0), CommandKind::Hover).unwrap_err();
+        assert_eq!(r.class, RejectClass::TooLarge);
     }
 }

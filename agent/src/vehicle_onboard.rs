@@ -48,10 +48,16 @@ impl VehicleOnboard {
         }
     }
 
-    pub fn command(&mut self, at_t: Option<f64>, cmd: CommandKind) -> Result<(), String> {
+    pub fn command(
+        &mut self,
+        at_t: Option<f64>,
+        cmd: CommandKind,
+    ) -> Result<(), swarm_proto::plausible::Refusal> {
         match self {
             Self::Multirotor(o) => o.command(at_t, cmd),
-            Self::Ground(o) => o.command(at_t, cmd),
+            Self::Ground(o) => o.command(at_t, cmd).map_err(|e| {
+                swarm_proto::plausible::Refusal::new(swarm_proto::RejectClass::Invalid, e)
+            }),
         }
     }
 

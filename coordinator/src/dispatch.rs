@@ -23,7 +23,7 @@ use swarm_proto::coordinator::{CaptReply, CaptRequest, ErrorReply};
 use swarm_proto::keys::{AgentId, Keys};
 use swarm_proto::operator::{AgentCommand, CommandKind};
 use swarm_proto::trajectory::Trajectory;
-use swarm_proto::{decode, encode, SCHEMA_VERSION};
+use swarm_proto::{encode, SCHEMA_VERSION};
 use zenoh::Session;
 
 /// Plans attempted when the set of live agents keeps changing.
@@ -111,26 +111,57 @@ async fn live_agents(session: &Session, keys: &Keys) -> Result<BTreeSet<AgentId>
 /// Latest state of every agent, kept fresh by a subscriber.
 pub struct StateCache {
     states: Arc<Mutex<BTreeMap<AgentId, AgentState>>>,
+    /// States refused (undecodable, absurd, wrong id, older than the cached one).
+    stats: Arc<Mutex<swarm_proto::DecodeStats>>,
     _sub: zenoh::pubsub::Subscriber<()>,
 }
 
 impl StateCache {
     pub async fn new(session: &Session, keys: &Keys) -> Result<Self> {
-        let states = Arc::new(Mutex::new(BTreeMap::new()));
-        let s2 = states.clone();
+        let states: Arc<Mutex<BTreeMap<AgentId, AgentState>>> = Arc::new(Mutex::new(BTreeMap::new()));
+        let stats = Arc::new(Mutex::new(swarm_proto::DecodeStats::default()));
+        let (s2, st2, k2) = (states.clone(), stats.clone(), keys.clone());
         let _sub = session
             .declare_subscriber(keys.agent_state_all())
             .callback(move |s| {
-                if let Ok(st) = decode::<AgentState>(&s.payload().to_bytes()) {
-                    let fresh = st.t.is_finite() && st.p.iter().all(|x| x.is_finite());
-                    if let (true, Ok(mut g)) = (fresh, s2.lock()) {
-                        g.insert(st.id, st);
-                    }
+                let key = s.key_expr().as_str();
+                let Ok(mut rej) = st2.lock() else { return };
+                if s.payload().len() > swarm_proto::plausible::MAX_STATE_BYTES {
+                    let n = s.payload().len();
+                    rej.reject(key, swarm_proto::RejectClass::TooLarge, &format!("state of {n} bytes"));
+                    return;
                 }
+                let Some(st) = rej.decode::<AgentState>(key, &s.payload().to_bytes()) else {
+                    return;
+                };
+                if let Err(r) = swarm_proto::plausible::agent_state(&st, k2.agent_id_of(key)) {
+                    rej.reject(key, r.class, &r.reason);
+                    return;
+                }
+                let Ok(mut g) = s2.lock() else { return };
+                if let Some(old) = g.get(&st.id).filter(|o| o.t > st.t) {
+                    let reason = format!("state at t = {} s after one at {} s", st.t, old.t);
+                    rej.reject(key, swarm_proto::RejectClass::Stale, &reason);
+                    return;
+                }
+                g.insert(st.id, st);
             })
             .await
             .map_err(|e| anyhow!("subscribing to agent states: {e}"))?;
-        Ok(Self { states, _sub })
+        Ok(Self {
+            states,
+            stats,
+            _sub,
+        })
+    }
+
+    /// The refusal counters of the state subscriber so far.
+    pub fn rejections(&self) -> swarm_proto::DecodeStats {
+        let mut out = swarm_proto::DecodeStats::default();
+        if let Ok(g) = self.stats.lock() {
+            out.merge(&g);
+        }
+        out
     }
 
     fn snapshot(&self) -> BTreeMap<AgentId, AgentState> {

@@ -17,7 +17,7 @@ use std::time::Duration;
 use swarm_core::formation_shapes::standoff;
 use swarm_proto::keys::Keys;
 use swarm_proto::operator::Incident;
-use swarm_proto::DecodeStats;
+use swarm_proto::{plausible, DecodeStats, RejectClass};
 use zenoh::Session;
 
 /// Simulation time between the newest agent state and the common start of
@@ -49,30 +49,56 @@ pub fn dispatch_request(inc: &Incident) -> Result<DispatchRequest, String> {
     })
 }
 
-/// Subscribe to incidents; each one is handled on its own task.
-pub async fn serve(session: Session, keys: Keys) -> Result<zenoh::pubsub::Subscriber<()>> {
+/// Largest incident payload, bytes.
+pub const MAX_INCIDENT_BYTES: usize = 4096;
+
+/// The numbers of an incident, before [`dispatch_request`] checks its
+/// geometry (the coordinator knows no scenario: generic magnitudes).
+pub fn check(inc: &Incident) -> plausible::Checked {
+    use plausible::{bounded, MAX_POSITION_M};
+    bounded("incident.p_m", &inc.p_m, MAX_POSITION_M)?;
+    bounded("incident.building_min_m", &inc.building_min_m, MAX_POSITION_M)?;
+    bounded("incident.building_max_m", &inc.building_max_m, MAX_POSITION_M)?;
+    bounded("incident.standoff_m", &[inc.standoff_m], MAX_POSITION_M)?;
+    bounded("incident.altitude_m", &[inc.altitude_m], MAX_POSITION_M)?;
+    bounded("incident.radius_m", &[inc.radius_m], MAX_POSITION_M)
+}
+
+/// Subscribe to incidents; each one is handled on its own task. Refusals
+/// are counted in `stats`; the returned cache of agent states counts its own.
+pub async fn serve(
+    session: Session,
+    keys: Keys,
+    stats: Arc<std::sync::Mutex<DecodeStats>>,
+) -> Result<(zenoh::pubsub::Subscriber<()>, Arc<StateCache>)> {
     let cache = Arc::new(StateCache::new(&session, &keys).await?);
     let key = keys.incident();
     let rt = tokio::runtime::Handle::current();
-    let (s2, k2, key2) = (session.clone(), keys.clone(), key.clone());
-    let stats = Arc::new(std::sync::Mutex::new(DecodeStats::default()));
-    session
+    let (s2, k2, key2, c2) = (session.clone(), keys.clone(), key.clone(), cache.clone());
+    let sub = session
         .declare_subscriber(&key)
         .callback(move |s| {
-            let bytes = s.payload().to_bytes();
-            let inc = match stats.lock() {
-                Ok(mut g) => g.decode::<Incident>(&key2, &bytes),
-                Err(_) => None,
+            let Ok(mut g) = stats.lock() else { return };
+            if s.payload().len() > MAX_INCIDENT_BYTES {
+                let n = s.payload().len();
+                g.reject(&key2, RejectClass::TooLarge, &format!("incident of {n} bytes"));
+                return;
+            }
+            let Some(inc) = g.decode::<Incident>(&key2, &s.payload().to_bytes()) else {
+                return;
             };
-            let Some(inc) = inc else { return };
-            let req = match dispatch_request(&inc) {
+            let req = match check(&inc).and_then(|()| {
+                dispatch_request(&inc).map_err(|e| plausible::Refusal::new(RejectClass::OutOfRange, e))
+            }) {
                 Ok(r) => r,
-                Err(e) => {
-                    tracing::warn!(reason = %e, "incident ignored");
+                Err(r) => {
+                    g.reject(&key2, r.class, &format!("incident ignored: {}", r.reason));
                     return;
                 }
             };
-            let (session, keys, cache) = (s2.clone(), k2.clone(), cache.clone());
+            drop(g);
+            let cache = c2.clone();
+            let (session, keys) = (s2.clone(), k2.clone());
             rt.spawn(async move {
                 match dispatch::dispatch(&session, &keys, &cache, &req).await {
                     Ok(d) => tracing::info!(
@@ -88,7 +114,8 @@ pub async fn serve(session: Session, keys: Keys) -> Result<zenoh::pubsub::Subscr
             });
         })
         .await
-        .map_err(|e| anyhow!("subscribing {key}: {e}"))
+        .map_err(|e| anyhow!("subscribing {key}: {e}"))?;
+    Ok((sub, cache))
 }
 
 #[cfg(test)]

@@ -6,7 +6,8 @@
 //! Every failure is a human-readable reason for the `{ error }` reply; no
 //! input panics (property-tested in `tests` below).
 
-use crate::capt::{points_from_rows, solve_with, CaptConfig};
+use crate::capt::{points_from_rows, solve_with, CaptConfig, CaptError};
+use swarm_proto::RejectClass;
 use swarm_proto::codec::decode_unversioned;
 use swarm_proto::coordinator::{CaptReply, CaptRequest};
 
@@ -34,28 +35,60 @@ impl Default for QueryConfig {
 
 /// Answer one CAPT request: the reply, or the reason it was refused.
 pub fn answer(bytes: &[u8], config: &QueryConfig) -> Result<CaptReply, String> {
+    answer_classed(bytes, config).map_err(|(_, e)| e)
+}
+
+/// [`answer`], with the refusal's class (for the service's counters).
+pub fn answer_classed(
+    bytes: &[u8],
+    config: &QueryConfig,
+) -> Result<CaptReply, (RejectClass, String)> {
     if bytes.len() > config.max_payload_bytes {
-        return Err(format!(
-            "request too large: {} bytes (limit {} bytes)",
-            bytes.len(),
-            config.max_payload_bytes
+        return Err((
+            RejectClass::TooLarge,
+            format!(
+                "request too large: {} bytes (limit {} bytes)",
+                bytes.len(),
+                config.max_payload_bytes
+            ),
         ));
     }
     let req: CaptRequest = decode_unversioned(bytes).map_err(|e| {
-        format!(
+        (
+            RejectClass::Malformed,
+            format!(
             "malformed request (expected a MessagePack map {{starts, goals, radius, v_max?}}): {e}"
+        ),
         )
     })?;
-    answer_request(&req, config)
+    answer_request_classed(&req, config)
+}
+
+/// The refusal class of a CAPT error.
+pub fn class_of(e: &CaptError) -> RejectClass {
+    match e {
+        CaptError::Dimension { .. } => RejectClass::Malformed,
+        CaptError::NonFinite { .. } => RejectClass::NonFinite,
+        CaptError::TooLarge { .. } => RejectClass::TooLarge,
+        CaptError::Internal(_) => RejectClass::Invalid,
+        _ => RejectClass::OutOfRange,
+    }
 }
 
 /// [`answer`] for a decoded request.
 pub fn answer_request(req: &CaptRequest, config: &QueryConfig) -> Result<CaptReply, String> {
-    let starts = points_from_rows(&req.starts, "starts").map_err(|e| e.to_string())?;
-    let goals = points_from_rows(&req.goals, "goals").map_err(|e| e.to_string())?;
+    answer_request_classed(req, config).map_err(|(_, e)| e)
+}
+
+fn answer_request_classed(
+    req: &CaptRequest,
+    config: &QueryConfig,
+) -> Result<CaptReply, (RejectClass, String)> {
+    let err = |e: CaptError| (class_of(&e), e.to_string());
+    let starts = points_from_rows(&req.starts, "starts").map_err(err)?;
+    let goals = points_from_rows(&req.goals, "goals").map_err(err)?;
     let t0 = std::time::Instant::now();
-    let sol = solve_with(&starts, &goals, req.radius, req.v_max, &config.capt)
-        .map_err(|e| e.to_string())?;
+    let sol = solve_with(&starts, &goals, req.radius, req.v_max, &config.capt).map_err(err)?;
     Ok(CaptReply {
         assignment: sol.assignment,
         cost: sol.cost,

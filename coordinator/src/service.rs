@@ -8,13 +8,14 @@
 //! 10,000-robot request never blocks the Zenoh runtime or other queries'
 //! replies.
 
-use crate::query::{answer, QueryConfig};
+use crate::query::{answer_classed, QueryConfig};
 use anyhow::{anyhow, Context, Result};
 use std::sync::Arc;
 use std::time::Instant;
 use swarm_net::NetArgs;
 use swarm_proto::coordinator::{ErrorReply, Health};
-use swarm_proto::{encode, SCHEMA_VERSION};
+use std::sync::Mutex;
+use swarm_proto::{encode, DecodeStats, RejectClass, SCHEMA_VERSION};
 use tokio::sync::Semaphore;
 
 #[derive(clap::Parser, Debug)]
@@ -62,7 +63,10 @@ pub async fn run(args: CoordinatorArgs) -> Result<()> {
     let health_key = keys.coordinator_health();
     let serves = vec![capt_key.clone(), health_key.clone()];
 
+    // refused queries and messages, by class (logged at exit)
+    let stats = Arc::new(Mutex::new(DecodeStats::default()));
     let capt_rt = rt.clone();
+    let capt_stats = stats.clone();
     let _capt = session
         .declare_queryable(&capt_key)
         .callback(move |q| {
@@ -70,19 +74,22 @@ pub async fn run(args: CoordinatorArgs) -> Result<()> {
                 .payload()
                 .map(|p| p.to_bytes().into_owned())
                 .unwrap_or_default();
-            let (config, solves) = (config.clone(), solves.clone());
+            let (config, solves, stats) = (config.clone(), solves.clone(), capt_stats.clone());
+            let key = q.key_expr().to_string();
             capt_rt.spawn(async move {
                 let received = Instant::now();
                 let outcome = match solves.acquire_owned().await {
                     Ok(permit) => {
                         let solved = tokio::task::spawn_blocking(move || {
                             let _permit = permit;
-                            answer(&bytes, &config)
+                            answer_classed(&bytes, &config)
                         })
                         .await;
-                        solved.unwrap_or_else(|e| Err(format!("internal error: solver task: {e}")))
+                        solved.unwrap_or_else(|e| {
+                            Err((RejectClass::Invalid, format!("internal error: solver task: {e}")))
+                        })
                     }
-                    Err(e) => Err(format!("internal error: {e}")),
+                    Err(e) => Err((RejectClass::Invalid, format!("internal error: {e}"))),
                 };
                 let sent = match outcome {
                     Ok(reply) => {
@@ -102,8 +109,10 @@ pub async fn run(args: CoordinatorArgs) -> Result<()> {
                             }
                         }
                     }
-                    Err(error) => {
-                        tracing::warn!(%error, "capt query refused");
+                    Err((class, error)) => {
+                        if let Ok(mut g) = stats.lock() {
+                            g.reject(&key, class, &format!("capt query refused: {error}"));
+                        }
                         match encode(&ErrorReply { error }) {
                             Ok(b) => q.reply_err(b).await,
                             Err(_) => return,
@@ -119,9 +128,29 @@ pub async fn run(args: CoordinatorArgs) -> Result<()> {
         .map_err(|e| anyhow!("declaring {capt_key}: {e}"))?;
 
     let health_rt = rt.clone();
+    let health_stats = stats.clone();
     let _health = session
         .declare_queryable(&health_key)
         .callback(move |q| {
+            // the health query carries no payload
+            if let Some(n) = q.payload().map(|p| p.len()).filter(|n| *n > 0) {
+                if let Ok(mut g) = health_stats.lock() {
+                    g.reject(
+                        q.key_expr().as_str(),
+                        RejectClass::Malformed,
+                        &format!("health query with a {n}-byte payload"),
+                    );
+                }
+                health_rt.spawn(async move {
+                    let msg = ErrorReply {
+                        error: "the health query takes no payload".into(),
+                    };
+                    if let Ok(b) = encode(&msg) {
+                        let _ = q.reply_err(b).await;
+                    }
+                });
+                return;
+            }
             let h = Health {
                 schema: SCHEMA_VERSION,
                 service: "swarm-coordinator".into(),
@@ -140,7 +169,8 @@ pub async fn run(args: CoordinatorArgs) -> Result<()> {
         })
         .await
         .map_err(|e| anyhow!("declaring {health_key}: {e}"))?;
-    let _incidents = crate::incident::serve(session.clone(), keys.clone()).await?;
+    let (_incidents, cache) =
+        crate::incident::serve(session.clone(), keys.clone(), stats.clone()).await?;
     let _token = session
         .liveliness()
         .declare_token(keys.coordinator_alive())
@@ -154,6 +184,12 @@ pub async fn run(args: CoordinatorArgs) -> Result<()> {
         _ = sigterm.recv() => {}
     }
     tracing::info!("coordinator stopping");
+    if let Ok(g) = stats.lock() {
+        let mut all = DecodeStats::default();
+        all.merge(&g);
+        all.merge(&cache.rejections());
+        swarm_proto::codec::log_rejections(&all);
+    }
     session
         .close()
         .await

@@ -63,6 +63,80 @@ pub struct SimConfig {
     /// a collision in the run summary (e.g. a recovery that must not touch
     /// the ground).
     pub ground_contact_is_collision: bool,
+    /// The flight volume (`[sim.geofence]`): every commanded position and
+    /// incident must lie inside it. Absent: [`Scenario::geofence`] derives
+    /// one from the vehicles' starts and the world's boxes.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub geofence: Option<Geofence>,
+    /// Bounds on every command an agent accepts (`[sim.limits]`).
+    pub limits: CommandLimitsConfig,
+}
+
+/// An axis-aligned flight volume, world frame, m.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Geofence {
+    pub min_m: [f64; 3],
+    pub max_m: [f64; 3],
+}
+
+impl Geofence {
+    /// Whether `p` is inside (boundary included).
+    pub fn contains(&self, p: [f64; 3]) -> bool {
+        (0..3).all(|k| p[k] >= self.min_m[k] && p[k] <= self.max_m[k])
+    }
+
+    /// The volume grown by `margin_m` on every side.
+    pub fn grown(&self, margin_m: f64) -> Self {
+        Self {
+            min_m: self.min_m.map(|x| x - margin_m),
+            max_m: self.max_m.map(|x| x + margin_m),
+        }
+    }
+
+    /// Length of the diagonal, m.
+    pub fn diagonal_m(&self) -> f64 {
+        (0..3)
+            .map(|k| (self.max_m[k] - self.min_m[k]).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    }
+}
+
+/// Horizontal margin of the default flight volume around the vehicles'
+/// starts and the world's boxes, m.
+pub const DEFAULT_GEOFENCE_MARGIN_M: f64 = 10.0;
+/// Height of the default flight volume's ceiling above the highest start
+/// or box, m.
+pub const DEFAULT_GEOFENCE_CEILING_M: f64 = 10.0;
+/// Floor of the default flight volume, m (landings aim a little below the
+/// ground).
+pub const DEFAULT_GEOFENCE_FLOOR_M: f64 = -1.0;
+
+/// Bounds on operator commands (`[sim.limits]`), beyond the flight volume
+/// and the vehicle's thrust.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct CommandLimitsConfig {
+    /// Largest speed a command may ask for (mean or peak), m/s.
+    pub max_speed_m_s: f64,
+    /// Shortest duration of a motion, ramp or period, s.
+    pub min_duration_s: f64,
+    /// Longest duration of one command's motion, s.
+    pub max_duration_s: f64,
+    /// Latest `at_t` a command may be queued for, simulation s.
+    pub max_start_s: f64,
+}
+
+impl Default for CommandLimitsConfig {
+    fn default() -> Self {
+        Self {
+            max_speed_m_s: 10.0,
+            min_duration_s: 0.05,
+            max_duration_s: 3600.0,
+            max_start_s: 1.0e6,
+        }
+    }
 }
 
 impl Default for SimConfig {
@@ -76,6 +150,8 @@ impl Default for SimConfig {
             tick_timeout_ms: 1000,
             crash_speed_m_s: 1.0,
             ground_contact_is_collision: false,
+            geofence: None,
+            limits: CommandLimitsConfig::default(),
         }
     }
 }
@@ -735,6 +811,44 @@ impl Scenario {
         self.vehicles.truncate(n);
     }
 
+    /// The flight volume: `[sim.geofence]` when given, else the bounding
+    /// box of the vehicles' starts and the world's boxes grown by
+    /// [`DEFAULT_GEOFENCE_MARGIN_M`] horizontally, from
+    /// [`DEFAULT_GEOFENCE_FLOOR_M`] up to [`DEFAULT_GEOFENCE_CEILING_M`]
+    /// above the highest of them.
+    pub fn geofence(&self) -> Geofence {
+        if let Some(g) = self.sim.geofence {
+            return g;
+        }
+        let mut lo = [0.0_f64; 3];
+        let mut hi = [0.0_f64; 3];
+        let points = self
+            .vehicles
+            .iter()
+            .map(|v| v.p)
+            .chain(self.world.boxes.iter().flat_map(|b| [b.min_m, b.max_m]))
+            .chain(self.ground.tables.iter().flat_map(|t| {
+                let [x, y] = t.origin_m;
+                let [sx, sy] = GroundConfig::TABLE_SIZE_M;
+                [[x, y, 0.0], [x + sx, y + sy, 0.0]]
+            }));
+        for (i, p) in points.enumerate() {
+            for k in 0..3 {
+                if i == 0 {
+                    lo[k] = p[k];
+                    hi[k] = p[k];
+                }
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        let m = DEFAULT_GEOFENCE_MARGIN_M;
+        Geofence {
+            min_m: [lo[0] - m, lo[1] - m, DEFAULT_GEOFENCE_FLOOR_M.min(lo[2])],
+            max_m: [hi[0] + m, hi[1] + m, hi[2].max(0.0) + DEFAULT_GEOFENCE_CEILING_M],
+        }
+    }
+
     pub fn vehicle(&self, id: u32) -> Option<&VehicleEntry> {
         self.vehicles.iter().find(|v| v.id == id)
     }
@@ -775,6 +889,35 @@ impl Scenario {
                     "sensors.{name}.rate_hz must be in (0, physics_hz], got {rate}"
                 ));
             }
+        }
+        if let Some(g) = &sim.geofence {
+            let ok = (0..3).all(|k| {
+                g.min_m[k].is_finite() && g.max_m[k].is_finite() && g.min_m[k] < g.max_m[k]
+            });
+            if !ok {
+                return bad(format!(
+                    "sim.geofence: need finite min_m < max_m on every axis, got {:?} .. {:?}",
+                    g.min_m, g.max_m
+                ));
+            }
+            if let Some(v) = self.vehicles.iter().find(|v| !g.contains(v.p)) {
+                return bad(format!(
+                    "sim.geofence: vehicle {} starts at {:?}, outside {:?} .. {:?}",
+                    v.id, v.p, g.min_m, g.max_m
+                ));
+            }
+        }
+        let l = &sim.limits;
+        let positive = |x: f64| x.is_finite() && x > 0.0;
+        if !(positive(l.max_speed_m_s)
+            && positive(l.min_duration_s)
+            && positive(l.max_start_s)
+            && l.max_duration_s.is_finite()
+            && l.max_duration_s > l.min_duration_s)
+        {
+            return bad(format!(
+                "sim.limits: need max_speed_m_s, min_duration_s, max_start_s > 0 and max_duration_s > min_duration_s, got {l:?}"
+            ));
         }
         if let Err(e) = self.faults.validate() {
             return bad(e.to_string());
@@ -1026,6 +1169,48 @@ at_s = 3.0
 agents = [10, 11]
 action = { type = "go_to", p = [1.0, 0.0, 0.0], duration_s = 2.0, relative = true }
 "#;
+
+    #[test]
+    fn the_flight_volume_is_given_or_derived_from_the_world() {
+        let s = Scenario::from_toml(MIN, Path::new("t.toml")).unwrap();
+        let g = s.geofence();
+        // starts span x, y in [0, 0.5] (group of 4 at 0.5 m) and z = 0
+        let m = DEFAULT_GEOFENCE_MARGIN_M;
+        assert_eq!(g.min_m, [-m, -m, DEFAULT_GEOFENCE_FLOOR_M]);
+        assert_eq!(g.max_m, [0.5 + m, 0.5 + m, DEFAULT_GEOFENCE_CEILING_M]);
+        let with_box = format!(
+            "{MIN}[world]\nboxes = [{{ min_m = [20.0, -1.0, 0.0], max_m = [21.0, 1.0, 3.0] }}]\n"
+        );
+        let g = Scenario::from_toml(&with_box, Path::new("t.toml"))
+            .unwrap()
+            .geofence();
+        assert_eq!(g.max_m, [21.0 + m, 1.0 + m, 3.0 + DEFAULT_GEOFENCE_CEILING_M]);
+        let given = MIN.replace(
+            "duration_s = 5.0",
+            "duration_s = 5.0\n[sim.geofence]\nmin_m = [-2.0, -2.0, -0.5]\nmax_m = [2.0, 2.0, 3.0]",
+        );
+        let s = Scenario::from_toml(&given, Path::new("t.toml")).unwrap();
+        assert_eq!(s.geofence().max_m, [2.0, 2.0, 3.0]);
+        assert!(s.geofence().contains([0.0, 0.0, 1.0]) && !s.geofence().contains([0.0, 0.0, 3.5]));
+        for bad in [
+            "min_m = [2.0, -2.0, -0.5]\nmax_m = [-2.0, 2.0, 3.0]",
+            "min_m = [-2.0, -2.0, 0.5]\nmax_m = [2.0, 2.0, 3.0]",
+            "min_m = [-2.0, -2.0, -0.5]\nmax_m = [2.0, 2.0, nan]",
+        ] {
+            let text = MIN.replace(
+                "duration_s = 5.0",
+                &format!("duration_s = 5.0\n[sim.geofence]\n{bad}"),
+            );
+            let e = Scenario::from_toml(&text, Path::new("t.toml")).unwrap_err();
+            assert!(e.to_string().contains("sim.geofence"), "{bad}: {e}");
+        }
+        let text = MIN.replace(
+            "duration_s = 5.0",
+            "duration_s = 5.0\n[sim.limits]\nmin_duration_s = 0.0",
+        );
+        let e = Scenario::from_toml(&text, Path::new("t.toml")).unwrap_err();
+        assert!(e.to_string().contains("sim.limits"), "{e}");
+    }
 
     #[test]
     fn parses_and_expands_groups() {

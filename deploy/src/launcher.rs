@@ -476,6 +476,25 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
         wall_time_s,
         &run_dir.display().to_string(),
     );
+    summary
+        .rejected_messages
+        .add("plant", &report.rejected);
+    for p in fleet.procs.iter().filter(|p| p.name != "plant") {
+        summary.rejected_messages.add_log(&p.name, &p.log);
+    }
+    if summary.rejected_messages.total > 0 {
+        eprintln!(
+            "refused messages: {} ({})",
+            summary.rejected_messages.total,
+            summary
+                .rejected_messages
+                .by_class
+                .iter()
+                .map(|(c, n)| format!("{c} {n}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
     let mut ok = agents_done;
     for (i, p) in fleet.procs.iter().enumerate() {
         let code = p.status.and_then(|s| s.code()).unwrap_or(-1);

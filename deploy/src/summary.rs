@@ -1,6 +1,8 @@
 //! The run summary of CONTRACT.md and the per-agent table.
 
 use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::Path;
 use swarm_proto::plant::PlantReport;
 
 /// CONTRACT.md run summary (the last line of `--json` output and `summary.json`).
@@ -24,6 +26,52 @@ pub struct Summary {
     pub exit_codes: Vec<(String, i32)>,
     pub run_dir: String,
     pub ok: bool,
+    /// Messages refused by the processes (wrong, absurd or over-limit
+    /// input), by class and by process.
+    pub rejected_messages: Rejected,
+    /// Actuator commands the plant clamped to their vehicle's limits.
+    pub clamped_commands: u64,
+}
+
+/// Refused messages of a run: each process logs its counters at exit
+/// (`proto::codec::log_rejections`); the plant's are also in its report.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct Rejected {
+    pub total: u64,
+    /// Summed over the processes, per `proto::RejectClass` name.
+    pub by_class: BTreeMap<String, u64>,
+    /// Per process (`plant`, `coordinator`, `agent-3`, ...), per class;
+    /// processes that refused nothing are left out.
+    pub by_process: BTreeMap<String, BTreeMap<String, u64>>,
+}
+
+impl Rejected {
+    pub fn add(&mut self, process: &str, counts: &BTreeMap<String, u64>) {
+        for (class, n) in counts.iter().filter(|(_, n)| **n > 0) {
+            self.total += n;
+            *self.by_class.entry(class.clone()).or_insert(0) += n;
+            *self
+                .by_process
+                .entry(process.to_string())
+                .or_default()
+                .entry(class.clone())
+                .or_insert(0) += n;
+        }
+    }
+
+    /// Add the counters of the last rejection line of `log` (if any).
+    pub fn add_log(&mut self, process: &str, log: &Path) {
+        let Ok(text) = std::fs::read_to_string(log) else {
+            return;
+        };
+        if let Some(c) = text
+            .lines()
+            .rev()
+            .find_map(swarm_proto::codec::parse_rejections_line)
+        {
+            self.add(process, &c);
+        }
+    }
 }
 
 impl Summary {
@@ -47,6 +95,8 @@ impl Summary {
             exit_codes: Vec::new(),
             run_dir: run_dir.to_string(),
             ok: true,
+            rejected_messages: Rejected::default(),
+            clamped_commands: r.clamped_commands,
         }
     }
 }
@@ -90,4 +140,31 @@ pub fn agent_table(r: &PlantReport) -> String {
         ));
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rejections_add_up_over_processes_and_classes() {
+        let dir = std::env::temp_dir().join(format!("swarm-summary-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let log = dir.join("agent-3.log");
+        std::fs::write(
+            &log,
+            "x INFO agent up\nx INFO swarm_proto::codec: rejected messages by class total=5 rejected={\"malformed\":2,\"geofence\":3}\n",
+        )
+        .unwrap();
+        let mut r = Rejected::default();
+        r.add_log("agent-3", &log);
+        r.add_log("agent-4", &dir.join("missing.log"));
+        r.add("plant", &[("malformed".to_string(), 4)].into_iter().collect());
+        assert_eq!(r.total, 9);
+        assert_eq!(r.by_class["malformed"], 6);
+        assert_eq!(r.by_class["geofence"], 3);
+        assert_eq!(r.by_process.len(), 2);
+        assert_eq!(r.by_process["agent-3"]["geofence"], 3);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

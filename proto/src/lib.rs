@@ -12,7 +12,8 @@
 //! * [`operator`] — commands from the operator / launcher to agents;
 //! * [`plant`] — the plant's clock, report and control service;
 //! * [`coordinator`] — the coordinator's queries (CAPT, health);
-//! * [`trajectory`] — the piecewise-polynomial trajectory type.
+//! * [`trajectory`] — the piecewise-polynomial trajectory type;
+//! * [`plausible`] — range checks of received numbers, by refusal class.
 //!
 //! [`keys`] builds every key expression; [`codec`] is the single encoder and
 //! the single strict decoder. See `docs/KEYS.md` for the key table.
@@ -26,7 +27,8 @@ pub mod keys;
 pub mod operator;
 pub mod plant;
 pub mod plant_to_agent;
+pub mod plausible;
 pub mod trajectory;
 
-pub use codec::{decode, encode, DecodeError, DecodeStats, SCHEMA_VERSION};
+pub use codec::{decode, encode, DecodeError, DecodeStats, RejectClass, SCHEMA_VERSION};
 pub use keys::Keys;

@@ -122,6 +122,12 @@ pub struct PlantReport {
     pub agents: Vec<AgentReport>,
     /// Messages the plant dropped as malformed.
     pub malformed: u64,
+    /// Messages the plant refused, per class (`proto::RejectClass` names).
+    #[serde(default)]
+    pub rejected: std::collections::BTreeMap<String, u64>,
+    /// Actuator commands the plant clamped to their vehicle's limits.
+    #[serde(default)]
+    pub clamped_commands: u64,
     pub finished: bool,
     /// Sensor frame published → actuators received, wall µs, over all answered ticks.
     pub latency_us: Option<Percentiles>,

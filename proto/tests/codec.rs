@@ -180,6 +180,8 @@ fn report() -> PlantReport {
             score: None,
         }],
         malformed: 0,
+        rejected: [("malformed".to_string(), 3)].into_iter().collect(),
+        clamped_commands: 1,
         finished: true,
         latency_us: Some(Percentiles {
             p50: 100.0,

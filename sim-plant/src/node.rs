@@ -27,7 +27,8 @@ use swarm_net::NetArgs;
 use swarm_proto::agent_to_plant::{ActuatorCommand, AgentToPlant, Telemetry};
 use swarm_proto::plant::{AgentReport, Clock, EventKind, PlantEvent, PlantReport, PlantRequest};
 use swarm_proto::plant_to_agent::{SensorFrame, TruthSample};
-use swarm_proto::{encode, DecodeStats, SCHEMA_VERSION};
+use swarm_proto::plausible::{self, ActuatorLimits, MAX_ACTUATOR_BYTES};
+use swarm_proto::{encode, DecodeStats, RejectClass, SCHEMA_VERSION};
 use tokio::sync::mpsc;
 use zenoh::qos::CongestionControl;
 use zenoh::sample::SampleKind;
@@ -74,6 +75,8 @@ pub fn parse_rate(s: &str) -> Result<Rate> {
 
 enum Input {
     Actuators(String, Vec<u8>),
+    /// A payload on `key` of this many bytes, too large to be looked at.
+    Oversize(String, usize),
     Alive(u32, bool),
     Control(zenoh::query::Query),
 }
@@ -117,6 +120,8 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
     // where a vehicle (re-)enters the world when its agent joins after a
     // `spawn = false` or a departure: its scenario start, at rest
     let mut late_bodies: BTreeMap<u32, (MultirotorParams, MultirotorState)> = BTreeMap::new();
+    // what each vehicle's actuators can do (commands beyond are clamped or refused)
+    let mut actuator_limits: BTreeMap<u32, ActuatorLimits> = BTreeMap::new();
     let initial_agents = scenario.vehicles.iter().filter(|v| v.spawn).count();
     let specs = scenario
         .vehicles
@@ -131,6 +136,12 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
         let params = match spec {
             VehicleSpec::Multirotor(m) => m,
             VehicleSpec::DiffDrive(d) => {
+                actuator_limits.insert(
+                    entry.id,
+                    ActuatorLimits::Wheels {
+                        limit_v: d.voltage_limit_v,
+                    },
+                );
                 if !entry.spawn {
                     bail!(
                         "vehicle {}: ground robots cannot join late (spawn = false)",
@@ -160,6 +171,13 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
                 continue;
             }
         };
+        actuator_limits.insert(
+            entry.id,
+            ActuatorLimits::Rotors {
+                min_rad_s: params.rotor_speed_min_rad_s,
+                max_rad_s: params.rotor_speed_max_rad_s,
+            },
+        );
         let state = initial_state(entry, &params);
         // vehicles with `spawn = false` enter the world when their agent joins
         if entry.spawn {
@@ -212,10 +230,12 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
     let _act = session
         .declare_subscriber(keys.agent_actuators_all())
         .callback(move |s| {
-            let _ = t1.send(Input::Actuators(
-                s.key_expr().to_string(),
-                s.payload().to_bytes().into_owned(),
-            ));
+            let n = s.payload().len();
+            let _ = t1.send(if n > MAX_ACTUATOR_BYTES {
+                Input::Oversize(s.key_expr().to_string(), n)
+            } else {
+                Input::Actuators(s.key_expr().to_string(), s.payload().to_bytes().into_owned())
+            });
         })
         .await
         .map_err(|e| anyhow!("subscribing to actuators: {e}"))?;
@@ -274,6 +294,8 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
     let mut barrier: Barrier<ActuatorCommand> = Barrier::new(50);
     let mut alive: BTreeMap<u32, bool> = BTreeMap::new();
     let mut stats = DecodeStats::default();
+    // actuator commands clamped to their vehicle's limits
+    let mut clamped_commands: u64 = 0;
     let mut scorer = Scorer::default();
     let mut answers: HashMap<u32, Answer> = HashMap::new();
     let mut collisions: u64 = 0;
@@ -297,13 +319,26 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
     macro_rules! handle {
         ($input:expr) => {
             match $input {
+                Input::Oversize(key, n) => {
+                    stats.reject(&key, RejectClass::TooLarge, &format!("payload of {n} bytes"));
+                }
                 Input::Actuators(key, bytes) => {
                     if let Some(msg) = stats.decode::<AgentToPlant>(&key, &bytes) {
+                        let id = match &msg {
+                            AgentToPlant::Join(j) => j.id,
+                            AgentToPlant::Actuators(a) => a.id,
+                        };
                         match msg {
+                            _ if keys.agent_id_of(&key) != Some(id) => stats.reject(
+                                &key,
+                                RejectClass::WrongId,
+                                &format!("id = {id} on the key {key}"),
+                            ),
                             AgentToPlant::Join(j) => {
                                 if !vehicles.contains_key(&j.id) {
-                                    stats.record(
+                                    stats.reject(
                                         &key,
+                                        RejectClass::WrongId,
                                         &format!(
                                             "join from id {} which is not in the scenario",
                                             j.id
@@ -339,14 +374,31 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
                                     .await;
                                 }
                             }
-                            AgentToPlant::Actuators(a) => {
-                                if !a.command.is_finite() {
-                                    stats.record(&key, &"non-finite actuator command");
-                                } else if !ground_world::command_fits(
-                                    ground.contains(a.id),
-                                    &a.command,
-                                ) {
-                                    stats.record(&key, &"command of the wrong vehicle kind");
+                            AgentToPlant::Actuators(mut a) => {
+                                let checked = match actuator_limits.get(&a.id) {
+                                    None => Err(plausible::Refusal::new(
+                                        RejectClass::WrongId,
+                                        format!("actuators from id {}, not in the scenario", a.id),
+                                    )),
+                                    Some(lim) => plausible::telemetry(&a.telemetry)
+                                        .and_then(|()| plausible::actuator_command(&a.command, lim)),
+                                };
+                                let fits = ground_world::command_fits(ground.contains(a.id), &a.command);
+                                let accepted = match checked {
+                                    Ok(Some(c)) => {
+                                        clamped_commands += 1;
+                                        a.command = c;
+                                        true
+                                    }
+                                    Ok(None) => true,
+                                    Err(r) => {
+                                        stats.reject(&key, r.class, &r.reason);
+                                        false
+                                    }
+                                };
+                                if !accepted {
+                                } else if !fits {
+                                    stats.reject(&key, RejectClass::Invalid, &"command of the wrong vehicle kind");
                                 } else if barrier.answer(a.id, a.tick, tick, a.command) {
                                     if let Some(sent) = sent_at.get(&a.id) {
                                         latencies_us.push(sent.elapsed().as_secs_f64() * 1e6);
@@ -373,9 +425,24 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
                     }
                 }
                 Input::Control(q) => {
-                    let req: Option<PlantRequest> = q
-                        .payload()
-                        .and_then(|p| swarm_proto::codec::decode_unversioned(&p.to_bytes()).ok());
+                    let req: Option<PlantRequest> = match q.payload() {
+                        Some(p) if p.len() > MAX_ACTUATOR_BYTES => {
+                            let n = p.len();
+                            stats.reject(q.key_expr().as_str(), RejectClass::TooLarge, &format!("request of {n} bytes"));
+                            None
+                        }
+                        Some(p) => match swarm_proto::codec::decode_unversioned(&p.to_bytes()) {
+                            Ok(r) => Some(r),
+                            Err(e) => {
+                                stats.reject(q.key_expr().as_str(), e.class(), &e);
+                                None
+                            }
+                        },
+                        None => {
+                            stats.reject(q.key_expr().as_str(), RejectClass::Malformed, &"request without payload");
+                            None
+                        }
+                    };
                     match req {
                         Some(PlantRequest::Stop { .. }) => {
                             stop_requested = true;
@@ -650,6 +717,12 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
         &ground,
     );
     final_report.latency_us = percentiles(&mut latencies_us);
+    final_report.rejected = stats.by_class();
+    final_report.clamped_commands = clamped_commands;
+    swarm_proto::codec::log_rejections(&stats);
+    if clamped_commands > 0 {
+        tracing::warn!(clamped_commands, "actuator commands clamped to their vehicle's limits");
+    }
     for q in pending_stop {
         reply(q, &final_report).await;
     }
@@ -759,6 +832,8 @@ fn report(
         track_rmse_m: finite(scorer.track_rmse()),
         agents,
         malformed,
+        rejected: BTreeMap::new(),
+        clamped_commands: 0,
         finished,
         latency_us: None,
         score: ground.total_score(),

@@ -83,6 +83,7 @@ pub fn free_port() -> u16 {
 }
 
 /// A private namespace and endpoint for one test run.
+#[derive(Debug, Clone)]
 pub struct Net {
     pub ns: String,
     pub endpoint: String,
@@ -137,7 +138,12 @@ pub fn swarm_up(scenario: &Path, tag: &str, extra: &[&str]) -> Result<Run> {
 
 /// Run `swarm ARGS --json` (e.g. `demo --agents 4`) on a private port and namespace.
 pub fn swarm_run(args: &[String], tag: &str) -> Result<Run> {
-    let net = Net::new(tag);
+    swarm_run_on(args, tag, &Net::new(tag))
+}
+
+/// [`swarm_run`] on a given namespace and endpoint (for a test that talks
+/// to the run's router while it runs).
+pub fn swarm_run_on(args: &[String], tag: &str, net: &Net) -> Result<Run> {
     let out = tempdir(tag)?;
     let mut cmd = Command::new(bin("swarm"));
     cmd.args(args)
