@@ -87,13 +87,13 @@ pub fn within(field: &str, x: f64, lo: f64, hi: f64) -> Checked {
     if !x.is_finite() {
         return Err(Refusal::new(
             RejectClass::NonFinite,
-            format!("{field} = {x} is not finite"),
+            format!("{field} = {x:?} is not finite"),
         ));
     }
     if x < lo || x > hi {
         return Err(Refusal::new(
             RejectClass::OutOfRange,
-            format!("{field} = {x} outside [{lo}, {hi}]"),
+            format!("{field} = {x:?} outside [{lo:?}, {hi:?}]"),
         ));
     }
     Ok(())

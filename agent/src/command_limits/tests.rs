@@ -222,7 +222,7 @@ fn absurd_values_of_every_kind_are_refused_with_their_class() {
         (
             CommandKind::Circle {
                 center: HOVER,
-                radius_m: 4.5,
+                radius_m: 5.5,
                 period_s: 6.0,
                 laps: 1.0,
                 ramp_s: 1.0,
