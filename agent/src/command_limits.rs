@@ -30,8 +30,8 @@ use swarm_core::scenario::{Geofence, Scenario};
 use swarm_core::vehicle::MultirotorParams;
 use swarm_proto::agent_to_agent::{NeighbourError, NeighbourState};
 use swarm_proto::operator::{CommandKind, Incident};
-use swarm_proto::plausible::{bounded, within, Checked, Refusal};
 use swarm_proto::plant_to_agent::SensorFrame;
+use swarm_proto::plausible::{bounded, within, Checked, Refusal};
 use swarm_proto::trajectory::Trajectory;
 use swarm_proto::RejectClass;
 
@@ -132,12 +132,18 @@ impl CommandLimits {
 
     fn speed(&self, field: &str, v: f64) -> Checked {
         if !v.is_finite() {
-            return refuse(RejectClass::NonFinite, format!("{field} = {v} is not finite"));
+            return refuse(
+                RejectClass::NonFinite,
+                format!("{field} = {v} is not finite"),
+            );
         }
         if v > self.max_speed_m_s * (1.0 + TOL) {
             return refuse(
                 RejectClass::VehicleLimit,
-                format!("{field}: {v:.3} m/s exceeds max_speed_m_s = {}", self.max_speed_m_s),
+                format!(
+                    "{field}: {v:.3} m/s exceeds max_speed_m_s = {}",
+                    self.max_speed_m_s
+                ),
             );
         }
         Ok(())
@@ -145,7 +151,10 @@ impl CommandLimits {
 
     fn accel(&self, field: &str, a: f64) -> Checked {
         if !a.is_finite() {
-            return refuse(RejectClass::NonFinite, format!("{field} = {a} is not finite"));
+            return refuse(
+                RejectClass::NonFinite,
+                format!("{field} = {a} is not finite"),
+            );
         }
         if a > self.max_accel_m_s2 * (1.0 + TOL) {
             return refuse(
@@ -191,7 +200,12 @@ impl CommandLimits {
                 height_m,
                 duration_s,
             } => {
-                within("takeoff.height_m", *height_m, 0.0, self.geofence.diagonal_m())?;
+                within(
+                    "takeoff.height_m",
+                    *height_m,
+                    0.0,
+                    self.geofence.diagonal_m(),
+                )?;
                 let to = [from[0], from[1], from[2] + height_m];
                 self.line("takeoff", from, to, *duration_s)
             }
@@ -217,7 +231,12 @@ impl CommandLimits {
                 laps,
                 ramp_s,
             } => {
-                within("circle.radius_m", *radius_m, 0.0, self.geofence.diagonal_m())?;
+                within(
+                    "circle.radius_m",
+                    *radius_m,
+                    0.0,
+                    self.geofence.diagonal_m(),
+                )?;
                 let c = *center;
                 let r = *radius_m;
                 self.periodic("circle", c, [r, r], *period_s, *laps, *ramp_s)?;
@@ -287,7 +306,12 @@ impl CommandLimits {
                 ..
             } => {
                 self.inside("formation.center_m", *center_m)?;
-                within("formation.scale_m", *scale_m, 0.0, self.geofence.diagonal_m())?;
+                within(
+                    "formation.scale_m",
+                    *scale_m,
+                    0.0,
+                    self.geofence.diagonal_m(),
+                )?;
                 bounded("formation.yaw_rad", &[*yaw_rad], 1e3)?;
                 bounded("formation.aspect", &[*aspect], 1e3)?;
                 bounded("formation.corner", &[*corner], 1e3)?;
@@ -352,7 +376,10 @@ impl CommandLimits {
             );
         }
         within(&format!("{kind}.laps"), laps, 0.0, MAX_LAPS)?;
-        self.duration(&format!("{kind} duration (laps × period_s)"), laps * period_s)
+        self.duration(
+            &format!("{kind} duration (laps × period_s)"),
+            laps * period_s,
+        )
     }
 
     /// A trajectory: its size, its start time and duration, and at
@@ -510,7 +537,11 @@ impl CommandLimits {
             &m.center_acceleration,
             10.0 * self.max_thrust_accel_m_s2,
         )?;
-        bounded("neighbour.slot_error_m", &[m.slot_error_m], fence.diagonal_m())?;
+        bounded(
+            "neighbour.slot_error_m",
+            &[m.slot_error_m],
+            fence.diagonal_m(),
+        )?;
         for e in &m.occupied {
             near("neighbour.occupied.p", e.p)?;
             within("neighbour.occupied.age_s", e.age_s, 0.0, self.max_start_s)?;
@@ -520,7 +551,11 @@ impl CommandLimits {
                 0.0,
                 self.max_start_s,
             )?;
-            bounded("neighbour.occupied.error_m", &[e.error_m], fence.diagonal_m())?;
+            bounded(
+                "neighbour.occupied.error_m",
+                &[e.error_m],
+                fence.diagonal_m(),
+            )?;
         }
         Ok(())
     }

@@ -15,6 +15,7 @@ use crate::command_limits::{
 use crate::vehicle_onboard::VehicleOnboard;
 use anyhow::{anyhow, bail, Context, Result};
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 use swarm_core::scenario::Scenario;
 use swarm_core::vehicle::{default_vehicle_dir, VehicleSpec};
@@ -26,7 +27,6 @@ use swarm_proto::operator::AgentCommand;
 use swarm_proto::plant_to_agent::SensorFrame;
 use swarm_proto::plausible::{self, MAX_FRAME_BYTES};
 use swarm_proto::{encode, DecodeStats, RejectClass, SCHEMA_VERSION};
-use std::sync::atomic::{AtomicU64, Ordering};
 use tokio::sync::mpsc;
 use zenoh::qos::CongestionControl;
 use zenoh::sample::SampleKind;
@@ -260,7 +260,11 @@ pub async fn run(args: AgentArgs) -> Result<()> {
             let Ok(mut g) = tick1.lock() else { return };
             if s.payload().len() > MAX_FRAME_BYTES {
                 let n = s.payload().len();
-                g.stats.reject(&key1, RejectClass::TooLarge, &format!("sensor frame of {n} bytes"));
+                g.stats.reject(
+                    &key1,
+                    RejectClass::TooLarge,
+                    &format!("sensor frame of {n} bytes"),
+                );
                 return;
             }
             let bytes = s.payload().to_bytes();
@@ -273,7 +277,8 @@ pub async fn run(args: AgentArgs) -> Result<()> {
                     format!("sensor frame for id {} on agent {id}'s key", frame.id),
                 ))
             } else {
-                plausible::sensor_frame(&frame).and_then(|()| check_frame_order(g.last_frame, &frame))
+                plausible::sensor_frame(&frame)
+                    .and_then(|()| check_frame_order(g.last_frame, &frame))
             };
             if let Err(r) = checked {
                 g.stats.reject(&key1, r.class, &r.reason);
@@ -354,11 +359,17 @@ pub async fn run(args: AgentArgs) -> Result<()> {
             let key = s.key_expr().as_str();
             if n > MAX_NEIGHBOUR_BYTES {
                 b.malformed += 1;
-                b.stats
-                    .reject(key, RejectClass::TooLarge, &format!("neighbour message of {n} bytes"));
+                b.stats.reject(
+                    key,
+                    RejectClass::TooLarge,
+                    &format!("neighbour message of {n} bytes"),
+                );
                 return;
             }
-            let Some(m) = b.stats.decode::<NeighbourState>(key, &s.payload().to_bytes()) else {
+            let Some(m) = b
+                .stats
+                .decode::<NeighbourState>(key, &s.payload().to_bytes())
+            else {
                 b.malformed += 1;
                 return;
             };

@@ -30,8 +30,8 @@ use swarm_proto::agent_to_agent::NeighbourState;
 use swarm_proto::agent_to_plant::{ActuatorCommand, Telemetry};
 use swarm_proto::operator::{CommandKind, CommandWaypoint, FormationShape, RollPass};
 use swarm_proto::plant_to_agent::SensorFrame;
-use swarm_proto::trajectory::{FlatOutputs, Trajectory};
 use swarm_proto::plausible::Refusal;
+use swarm_proto::trajectory::{FlatOutputs, Trajectory};
 use swarm_proto::{RejectClass, SCHEMA_VERSION};
 
 /// Height below the ground the landing trajectory aims at, m, so that the

@@ -118,7 +118,8 @@ pub struct StateCache {
 
 impl StateCache {
     pub async fn new(session: &Session, keys: &Keys) -> Result<Self> {
-        let states: Arc<Mutex<BTreeMap<AgentId, AgentState>>> = Arc::new(Mutex::new(BTreeMap::new()));
+        let states: Arc<Mutex<BTreeMap<AgentId, AgentState>>> =
+            Arc::new(Mutex::new(BTreeMap::new()));
         let stats = Arc::new(Mutex::new(swarm_proto::DecodeStats::default()));
         let (s2, st2, k2) = (states.clone(), stats.clone(), keys.clone());
         let _sub = session
@@ -128,7 +129,11 @@ impl StateCache {
                 let Ok(mut rej) = st2.lock() else { return };
                 if s.payload().len() > swarm_proto::plausible::MAX_STATE_BYTES {
                     let n = s.payload().len();
-                    rej.reject(key, swarm_proto::RejectClass::TooLarge, &format!("state of {n} bytes"));
+                    rej.reject(
+                        key,
+                        swarm_proto::RejectClass::TooLarge,
+                        &format!("state of {n} bytes"),
+                    );
                     return;
                 }
                 let Some(st) = rej.decode::<AgentState>(key, &s.payload().to_bytes()) else {

@@ -57,8 +57,16 @@ pub const MAX_INCIDENT_BYTES: usize = 4096;
 pub fn check(inc: &Incident) -> plausible::Checked {
     use plausible::{bounded, MAX_POSITION_M};
     bounded("incident.p_m", &inc.p_m, MAX_POSITION_M)?;
-    bounded("incident.building_min_m", &inc.building_min_m, MAX_POSITION_M)?;
-    bounded("incident.building_max_m", &inc.building_max_m, MAX_POSITION_M)?;
+    bounded(
+        "incident.building_min_m",
+        &inc.building_min_m,
+        MAX_POSITION_M,
+    )?;
+    bounded(
+        "incident.building_max_m",
+        &inc.building_max_m,
+        MAX_POSITION_M,
+    )?;
     bounded("incident.standoff_m", &[inc.standoff_m], MAX_POSITION_M)?;
     bounded("incident.altitude_m", &[inc.altitude_m], MAX_POSITION_M)?;
     bounded("incident.radius_m", &[inc.radius_m], MAX_POSITION_M)

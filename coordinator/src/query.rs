@@ -7,9 +7,9 @@
 //! input panics (property-tested in `tests` below).
 
 use crate::capt::{points_from_rows, solve_with, CaptConfig, CaptError};
-use swarm_proto::RejectClass;
 use swarm_proto::codec::decode_unversioned;
 use swarm_proto::coordinator::{CaptReply, CaptRequest};
+use swarm_proto::RejectClass;
 
 /// Largest request payload accepted, bytes. A request of 20,000 robots and
 /// as many goals is about 1 MB in MessagePack (9 bytes per f64), so this

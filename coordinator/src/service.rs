@@ -11,10 +11,10 @@
 use crate::query::{answer_classed, QueryConfig};
 use anyhow::{anyhow, Context, Result};
 use std::sync::Arc;
+use std::sync::Mutex;
 use std::time::Instant;
 use swarm_net::NetArgs;
 use swarm_proto::coordinator::{ErrorReply, Health};
-use std::sync::Mutex;
 use swarm_proto::{encode, DecodeStats, RejectClass, SCHEMA_VERSION};
 use tokio::sync::Semaphore;
 
@@ -86,7 +86,10 @@ pub async fn run(args: CoordinatorArgs) -> Result<()> {
                         })
                         .await;
                         solved.unwrap_or_else(|e| {
-                            Err((RejectClass::Invalid, format!("internal error: solver task: {e}")))
+                            Err((
+                                RejectClass::Invalid,
+                                format!("internal error: solver task: {e}"),
+                            ))
                         })
                     }
                     Err(e) => Err((RejectClass::Invalid, format!("internal error: {e}"))),

@@ -845,7 +845,11 @@ impl Scenario {
         let m = DEFAULT_GEOFENCE_MARGIN_M;
         Geofence {
             min_m: [lo[0] - m, lo[1] - m, DEFAULT_GEOFENCE_FLOOR_M.min(lo[2])],
-            max_m: [hi[0] + m, hi[1] + m, hi[2].max(0.0) + DEFAULT_GEOFENCE_CEILING_M],
+            max_m: [
+                hi[0] + m,
+                hi[1] + m,
+                hi[2].max(0.0) + DEFAULT_GEOFENCE_CEILING_M,
+            ],
         }
     }
 
@@ -1184,7 +1188,10 @@ action = { type = "go_to", p = [1.0, 0.0, 0.0], duration_s = 2.0, relative = tru
         let g = Scenario::from_toml(&with_box, Path::new("t.toml"))
             .unwrap()
             .geofence();
-        assert_eq!(g.max_m, [21.0 + m, 1.0 + m, 3.0 + DEFAULT_GEOFENCE_CEILING_M]);
+        assert_eq!(
+            g.max_m,
+            [21.0 + m, 1.0 + m, 3.0 + DEFAULT_GEOFENCE_CEILING_M]
+        );
         let given = MIN.replace(
             "duration_s = 5.0",
             "duration_s = 5.0\n[sim.geofence]\nmin_m = [-2.0, -2.0, -0.5]\nmax_m = [2.0, 2.0, 3.0]",

@@ -476,9 +476,7 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
         wall_time_s,
         &run_dir.display().to_string(),
     );
-    summary
-        .rejected_messages
-        .add("plant", &report.rejected);
+    summary.rejected_messages.add("plant", &report.rejected);
     for p in fleet.procs.iter().filter(|p| p.name != "plant") {
         summary.rejected_messages.add_log(&p.name, &p.log);
     }

@@ -159,7 +159,10 @@ mod tests {
         let mut r = Rejected::default();
         r.add_log("agent-3", &log);
         r.add_log("agent-4", &dir.join("missing.log"));
-        r.add("plant", &[("malformed".to_string(), 4)].into_iter().collect());
+        r.add(
+            "plant",
+            &[("malformed".to_string(), 4)].into_iter().collect(),
+        );
         assert_eq!(r.total, 9);
         assert_eq!(r.by_class["malformed"], 6);
         assert_eq!(r.by_class["geofence"], 3);

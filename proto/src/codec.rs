@@ -257,7 +257,10 @@ pub fn parse_rejections_line(line: &str) -> Option<BTreeMap<String, u64>> {
     let mut out = BTreeMap::new();
     for kv in body.split(',').filter(|s| !s.is_empty()) {
         let (k, v) = kv.split_once(':')?;
-        out.insert(k.trim().trim_matches('"').to_string(), v.trim().parse().ok()?);
+        out.insert(
+            k.trim().trim_matches('"').to_string(),
+            v.trim().parse().ok()?,
+        );
     }
     Some(out)
 }

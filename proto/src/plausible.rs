@@ -120,7 +120,10 @@ fn name(field: &str, s: &str) -> Checked {
     if s.chars().count() > MAX_NAME_CHARS {
         return Err(Refusal::new(
             RejectClass::TooLarge,
-            format!("{field} has {} characters (> {MAX_NAME_CHARS})", s.chars().count()),
+            format!(
+                "{field} has {} characters (> {MAX_NAME_CHARS})",
+                s.chars().count()
+            ),
         ));
     }
     Ok(())
@@ -151,7 +154,12 @@ pub fn agent_state(st: &AgentState, key_id: Option<u32>) -> Checked {
 pub fn sensor_frame(f: &SensorFrame) -> Checked {
     time_stamp("t", f.t)?;
     within("dt", f.dt, MIN_FRAME_DT_S, MAX_FRAME_DT_S)?;
-    let n = f.imu.len().max(f.mocap.len()).max(f.gps.len()).max(f.baro.len());
+    let n = f
+        .imu
+        .len()
+        .max(f.mocap.len())
+        .max(f.gps.len())
+        .max(f.baro.len());
     if n.max(f.tower_edges.len()) > MAX_FRAME_SAMPLES {
         return Err(Refusal::new(
             RejectClass::TooLarge,
@@ -186,7 +194,11 @@ pub fn sensor_frame(f: &SensorFrame) -> Checked {
     }
     for s in &f.tower_edges {
         time_stamp("tower_edges.t", s.t)?;
-        bounded("tower_edges.angle_rad", &[s.angle_rad], std::f64::consts::PI + 1e-9)?;
+        bounded(
+            "tower_edges.angle_rad",
+            &[s.angle_rad],
+            std::f64::consts::PI + 1e-9,
+        )?;
     }
     Ok(())
 }
@@ -288,8 +300,14 @@ mod tests {
         assert_eq!(class(&|s| s.p[0] = f64::NAN, None), RejectClass::NonFinite);
         assert_eq!(class(&|s| s.p[2] = 1e300, None), RejectClass::OutOfRange);
         assert_eq!(class(&|s| s.t = -1.0, None), RejectClass::OutOfRange);
-        assert_eq!(class(&|s| s.q_wxyz = [2.0, 0.0, 0.0, 0.0], None), RejectClass::OutOfRange);
-        assert_eq!(class(&|s| s.mode = "x".repeat(100), None), RejectClass::TooLarge);
+        assert_eq!(
+            class(&|s| s.q_wxyz = [2.0, 0.0, 0.0, 0.0], None),
+            RejectClass::OutOfRange
+        );
+        assert_eq!(
+            class(&|s| s.mode = "x".repeat(100), None),
+            RejectClass::TooLarge
+        );
     }
 
     #[test]

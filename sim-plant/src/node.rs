@@ -234,7 +234,10 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
             let _ = t1.send(if n > MAX_ACTUATOR_BYTES {
                 Input::Oversize(s.key_expr().to_string(), n)
             } else {
-                Input::Actuators(s.key_expr().to_string(), s.payload().to_bytes().into_owned())
+                Input::Actuators(
+                    s.key_expr().to_string(),
+                    s.payload().to_bytes().into_owned(),
+                )
             });
         })
         .await
@@ -721,7 +724,10 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
     final_report.clamped_commands = clamped_commands;
     swarm_proto::codec::log_rejections(&stats);
     if clamped_commands > 0 {
-        tracing::warn!(clamped_commands, "actuator commands clamped to their vehicle's limits");
+        tracing::warn!(
+            clamped_commands,
+            "actuator commands clamped to their vehicle's limits"
+        );
     }
     for q in pending_stop {
         reply(q, &final_report).await;

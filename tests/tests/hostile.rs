@@ -475,7 +475,11 @@ fn huge_messages(k: &Keys) -> Vec<Msg> {
         ],
     };
     let million = command(None, waypoints(1_000_000));
-    let robots = capt(vec![vec![0.5; 3]; 1_000_000], vec![vec![1.5; 3]; 1_000_000], 0.1);
+    let robots = capt(
+        vec![vec![0.5; 3]; 1_000_000],
+        vec![vec![1.5; 3]; 1_000_000],
+        0.1,
+    );
     vec![
         Msg {
             key: k.agent_command(0),
@@ -549,7 +553,9 @@ fn flood(net: &Net, done: &AtomicBool) -> Sent {
     let session = loop {
         match zenoh::open(config.clone()).wait() {
             Ok(s) => break s,
-            Err(_) if !done.load(Ordering::Acquire) => std::thread::sleep(Duration::from_millis(200)),
+            Err(_) if !done.load(Ordering::Acquire) => {
+                std::thread::sleep(Duration::from_millis(200))
+            }
             Err(e) => panic!("flood client: cannot connect: {e}"),
         }
     };
@@ -565,7 +571,10 @@ fn flood(net: &Net, done: &AtomicBool) -> Sent {
         .wait()
         .expect("clock subscriber");
     while f64::from_bits(sim_t.load(Ordering::Acquire)) < FLOOD_FROM_SIM_S {
-        assert!(!done.load(Ordering::Acquire), "the run ended before the flood");
+        assert!(
+            !done.load(Ordering::Acquire),
+            "the run ended before the flood"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
     let mut rng = Rng(2026);
@@ -606,8 +615,15 @@ fn flood(net: &Net, done: &AtomicBool) -> Sent {
 fn circle_convergence(run: &Run) -> (f64, f64) {
     let tel = run.telemetry().expect("telemetry");
     let f = Formation::new(Shape::Circle, Vector3::new(0.0, 0.0, 1.0), 2.0, 0.0);
-    let (t, fit) = convergence_time(&tel, &f, |_| Vector3::new(0.0, 0.0, 1.0), 12, (3.0, 18.0), 1.0)
-        .expect("the circle converged");
+    let (t, fit) = convergence_time(
+        &tel,
+        &f,
+        |_| Vector3::new(0.0, 0.0, 1.0),
+        12,
+        (3.0, 18.0),
+        1.0,
+    )
+    .expect("the circle converged");
     (t - 3.0, fit.max_slot_error_m)
 }
 
@@ -639,8 +655,15 @@ fn a_flood_of_hostile_input_changes_nothing() {
     .expect("scenario variant");
     let t0 = Instant::now();
     let base = swarm_up(&scenario, "hostile-base", &[]).expect("unflooded run");
-    eprintln!("unflooded run: {:.1} s of wall time", t0.elapsed().as_secs_f64());
-    assert_eq!(base.summary["rejected_messages"]["total"], 0, "{}", base.summary);
+    eprintln!(
+        "unflooded run: {:.1} s of wall time",
+        t0.elapsed().as_secs_f64()
+    );
+    assert_eq!(
+        base.summary["rejected_messages"]["total"], 0,
+        "{}",
+        base.summary
+    );
 
     let net = Net::new("hostile");
     let done = Arc::new(AtomicBool::new(false));
@@ -656,14 +679,24 @@ fn a_flood_of_hostile_input_changes_nothing() {
         r
     });
     let sent = flood(&net, &done);
-    let run = launcher.join().expect("launcher thread").expect("flooded run");
-    eprintln!("flooded run: {:.1} s of wall time", t1.elapsed().as_secs_f64());
+    let run = launcher
+        .join()
+        .expect("launcher thread")
+        .expect("flooded run");
+    eprintln!(
+        "flooded run: {:.1} s of wall time",
+        t1.elapsed().as_secs_f64()
+    );
     let rate = sent.total as f64 / sent.wall_s;
     eprintln!(
         "flood: {} messages in {:.2} s = {rate:.0} messages/s; by receiver {:?}",
         sent.total, sent.wall_s, sent.to
     );
-    assert!(sent.wall_s >= FLOOD_S, "the run ended after {:.1} s of flood", sent.wall_s);
+    assert!(
+        sent.wall_s >= FLOOD_S,
+        "the run ended after {:.1} s of flood",
+        sent.wall_s
+    );
     assert!(rate >= 10_000.0, "flood rate {rate:.0} messages/s < 10,000");
 
     // nothing changed
@@ -678,7 +711,10 @@ fn a_flood_of_hostile_input_changes_nothing() {
         assert_eq!(e[1], 0, "{e}: {s}");
     }
     assert_eq!(s["agents"], AGENTS, "{s}");
-    assert_eq!(s["missed_ticks"], b["missed_ticks"], "missed ticks under the flood");
+    assert_eq!(
+        s["missed_ticks"], b["missed_ticks"],
+        "missed ticks under the flood"
+    );
     for field in ["est_rmse_m", "track_rmse_m"] {
         match (s[field].as_f64(), b[field].as_f64()) {
             (Some(f), Some(u)) => within_10_percent(field, f, u),
@@ -706,29 +742,52 @@ fn a_flood_of_hostile_input_changes_nothing() {
         "future",
         "wrong_id",
     ] {
-        assert!(classes.get(c).copied().unwrap_or(0) > 0, "no '{c}' refusal: {rej}");
+        assert!(
+            classes.get(c).copied().unwrap_or(0) > 0,
+            "no '{c}' refusal: {rej}"
+        );
     }
     let process = |name: &str| by_class(&rej["by_process"][name]);
     let expect = |name: &str, want: &[&str]| {
         let got = process(name);
         for c in want {
-            assert!(got.get(*c).copied().unwrap_or(0) > 0, "{name}: no '{c}': {got:?}");
+            assert!(
+                got.get(*c).copied().unwrap_or(0) > 0,
+                "{name}: no '{c}': {got:?}"
+            );
         }
         got.values().sum::<u64>()
     };
     let plant = expect(
         "plant",
-        &["malformed", "schema", "non_finite", "out_of_range", "wrong_id", "too_large"],
+        &[
+            "malformed",
+            "schema",
+            "non_finite",
+            "out_of_range",
+            "wrong_id",
+            "too_large",
+        ],
     );
     let coordinator = expect(
         "coordinator",
-        &["malformed", "schema", "non_finite", "out_of_range", "wrong_id", "stale", "too_large"],
+        &[
+            "malformed",
+            "schema",
+            "non_finite",
+            "out_of_range",
+            "wrong_id",
+            "stale",
+            "too_large",
+        ],
     );
     // each message reaches its receivers once (reliable, blocking puts)
     let to = |r: Receiver| sent.to.get(&r).copied().unwrap_or(0);
     let plant_sent = to(Receiver::Plant);
     let coord_sent = to(Receiver::Coordinator) + to(Receiver::AgentsAndCoordinator);
-    eprintln!("plant refused {plant} of {plant_sent}; coordinator refused {coordinator} of {coord_sent}");
+    eprintln!(
+        "plant refused {plant} of {plant_sent}; coordinator refused {coordinator} of {coord_sent}"
+    );
     assert!(plant <= plant_sent && plant as f64 >= 0.8 * plant_sent as f64);
     assert!(coordinator <= coord_sent && coordinator as f64 >= 0.8 * coord_sent as f64);
     for id in 0..AGENTS {
@@ -748,8 +807,12 @@ fn a_flood_of_hostile_input_changes_nothing() {
                 "wrong_id",
             ],
         );
-        let direct = to(Receiver::Agent(id)) + to(Receiver::AllAgents) + to(Receiver::AgentsAndCoordinator);
+        let direct =
+            to(Receiver::Agent(id)) + to(Receiver::AllAgents) + to(Receiver::AgentsAndCoordinator);
         eprintln!("{name} refused {n} (sent to it directly: {direct}, plus neighbour cells)");
-        assert!(n as f64 >= 0.8 * direct as f64, "{name}: {n} < 80 % of {direct}");
+        assert!(
+            n as f64 >= 0.8 * direct as f64,
+            "{name}: {n} < 80 % of {direct}"
+        );
     }
 }

@@ -128,9 +128,14 @@ fn the_reported_go_to_is_refused() {
     let c = go_to([1e300, -1e300, 1e300], 1e-300);
     let r = l.check(&c, HOVER).unwrap_err();
     assert_eq!(r.class, RejectClass::OutOfRange);
-    assert!(r.reason.contains("duration_s") && r.reason.contains("1e-300"), "{r}");
+    assert!(
+        r.reason.contains("duration_s") && r.reason.contains("1e-300"),
+        "{r}"
+    );
     // with a sane duration the target is outside the flight volume
-    let r = l.check(&go_to([1e300, -1e300, 1e300], 10.0), HOVER).unwrap_err();
+    let r = l
+        .check(&go_to([1e300, -1e300, 1e300], 10.0), HOVER)
+        .unwrap_err();
     assert_eq!(r.class, RejectClass::Geofence);
     assert!(r.reason.contains("go_to target"), "{r}");
 }
@@ -154,8 +159,14 @@ fn absurd_values_of_every_kind_are_refused_with_their_class() {
             },
             RejectClass::Geofence,
         ),
-        (CommandKind::Land { duration_s: -1.0 }, RejectClass::OutOfRange),
-        (CommandKind::Land { duration_s: 1e12 }, RejectClass::OutOfRange),
+        (
+            CommandKind::Land { duration_s: -1.0 },
+            RejectClass::OutOfRange,
+        ),
+        (
+            CommandKind::Land { duration_s: 1e12 },
+            RejectClass::OutOfRange,
+        ),
         (go_to([1.0, 0.0, 1.0], 1e-300), RejectClass::OutOfRange),
         (go_to([1.0, 0.0, 1.0], 1e12), RejectClass::OutOfRange),
         (go_to([nan, 0.0, 1.0], 2.0), RejectClass::NonFinite),
@@ -166,13 +177,25 @@ fn absurd_values_of_every_kind_are_refused_with_their_class() {
         (go_to([2.0, 0.0, 1.0], 0.5), RejectClass::VehicleLimit),
         (
             CommandKind::FollowTrajectory {
-                trajectory: Trajectory::line(1.0, HOVER.into(), Vector3::new(4.0, 0.0, 1.0), 0.0, 0.6),
+                trajectory: Trajectory::line(
+                    1.0,
+                    HOVER.into(),
+                    Vector3::new(4.0, 0.0, 1.0),
+                    0.0,
+                    0.6,
+                ),
             },
             RejectClass::VehicleLimit,
         ),
         (
             CommandKind::FollowTrajectory {
-                trajectory: Trajectory::line(1.0, HOVER.into(), Vector3::new(40.0, 0.0, 1.0), 0.0, 30.0),
+                trajectory: Trajectory::line(
+                    1.0,
+                    HOVER.into(),
+                    Vector3::new(40.0, 0.0, 1.0),
+                    0.0,
+                    30.0,
+                ),
             },
             RejectClass::Geofence,
         ),
@@ -362,7 +385,10 @@ fn incidents_are_checked_against_the_flight_volume() {
     assert_eq!(with(&|i| i.p_m[1] = f64::NAN), RejectClass::NonFinite);
     assert_eq!(with(&|i| i.standoff_m = -1.0), RejectClass::OutOfRange);
     assert_eq!(with(&|i| i.altitude_m = 1e300), RejectClass::OutOfRange);
-    assert_eq!(with(&|i| i.radius_m = 1e-300 * 0.0), RejectClass::OutOfRange);
+    assert_eq!(
+        with(&|i| i.radius_m = 1e-300 * 0.0),
+        RejectClass::OutOfRange
+    );
     assert_eq!(
         with(&|i| std::mem::swap(&mut i.building_min_m, &mut i.building_max_m)),
         RejectClass::OutOfRange
@@ -404,11 +430,17 @@ fn neighbour_messages_are_checked_for_values_and_time() {
     };
     assert_eq!(with(&|m| m.p[0] = f64::NAN, None), RejectClass::NonFinite);
     assert_eq!(with(&|m| m.p[0] = 1e300, None), RejectClass::Geofence);
-    assert_eq!(with(&|m| m.v = [1e3, 0.0, 0.0], None), RejectClass::VehicleLimit);
+    assert_eq!(
+        with(&|m| m.v = [1e3, 0.0, 0.0], None),
+        RejectClass::VehicleLimit
+    );
     assert_eq!(with(&|m| m.t = 100.0, Some(5.0)), RejectClass::Future);
     assert_eq!(with(&|m| m.t = 0.0, Some(50.0)), RejectClass::Stale);
     assert_eq!(with(&|m| m.t = -1.0, None), RejectClass::OutOfRange);
-    assert_eq!(with(&|m| m.center_offset[2] = 1e300, None), RejectClass::OutOfRange);
+    assert_eq!(
+        with(&|m| m.center_offset[2] = 1e300, None),
+        RejectClass::OutOfRange
+    );
     assert_eq!(
         with(&|m| m.occupied = vec![m.occupied[0]; 5000], None),
         RejectClass::TooLarge
@@ -428,8 +460,14 @@ fn sensor_frames_must_move_forward() {
     };
     assert_eq!(check_frame_order(None, &frame(7, 0.035)), Ok(()));
     assert_eq!(check_frame_order(Some((6, 0.03)), &frame(7, 0.035)), Ok(()));
-    assert_eq!(class(check_frame_order(Some((7, 0.035)), &frame(7, 0.035))), RejectClass::Stale);
-    assert_eq!(class(check_frame_order(Some((7, 0.035)), &frame(8, 0.0))), RejectClass::Stale);
+    assert_eq!(
+        class(check_frame_order(Some((7, 0.035)), &frame(7, 0.035))),
+        RejectClass::Stale
+    );
+    assert_eq!(
+        class(check_frame_order(Some((7, 0.035)), &frame(8, 0.0))),
+        RejectClass::Stale
+    );
     assert_eq!(
         class(check_frame_order(Some((7, 0.035)), &frame(u64::MAX, 0.04))),
         RejectClass::Future
