@@ -158,6 +158,7 @@ impl GroundOnboard {
                 p_var,
                 p_ref: None,
                 mode: act.mode.to_string(),
+                commands_dropped: 0,
             },
             state: Some(state),
             neighbour: None,

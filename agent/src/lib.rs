@@ -7,6 +7,7 @@
 //! [`node`], the tokio + Zenoh shell that feeds them sensor frames and
 //! publishes their outputs.
 
+pub mod command_queue;
 pub mod control;
 pub mod estimation;
 pub mod formation;

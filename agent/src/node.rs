@@ -434,6 +434,10 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         if g.stats.total() > 0 {
             tracing::warn!(dropped = g.stats.total(), "malformed messages dropped");
         }
+        tracing::info!(
+            dropped = g.onboard.dropped_commands(),
+            "queued commands dropped by stop-class commands over the run"
+        );
         if let Some(f) = g.onboard.filter_stats() {
             tracing::info!(
                 mocap_fused = f.mocap.fused,

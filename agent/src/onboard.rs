@@ -6,6 +6,7 @@
 //! bytes. Mission steps of the scenario are queued with their simulation
 //! times; operator commands arrive through [`Onboard::command`].
 
+use crate::command_queue::{self, CommandQueue, Origin, Queued};
 use crate::control::{
     ControlError, Mode as ControlMode, Se3Gains, Supervisor, SupervisorConfig, VehicleState,
 };
@@ -125,7 +126,7 @@ pub struct Onboard {
     supervisor: Supervisor,
     control_mode: ControlMode,
     gains: Se3Gains,
-    queue: Vec<(f64, CommandKind)>,
+    queue: CommandQueue,
     reference: Reference,
     mode: Mode,
     last_estimate: Option<VehicleState>,
@@ -470,7 +471,7 @@ impl Onboard {
             supervisor,
             control_mode: ControlMode::Recover,
             gains,
-            queue: mission_commands(scenario, entry),
+            queue: CommandQueue::with_mission(mission_commands(scenario, entry)),
             reference: Reference::Idle,
             mode: if airborne {
                 Mode::Recover
@@ -532,8 +533,7 @@ impl Onboard {
             self.rapid.on_assignment();
         }
         let at = at_t.unwrap_or(f64::NEG_INFINITY);
-        let pos = self.queue.partition_point(|(t, _)| *t <= at);
-        self.queue.insert(pos, (at, cmd));
+        self.queue.push(at, Origin::Operator, cmd);
         Ok(())
     }
 
@@ -627,7 +627,7 @@ impl Onboard {
                     sigma_m = self.p_var.max().sqrt(),
                     "position too uncertain: landing"
                 );
-                self.queue.clear();
+                self.drop_queue(None, "health landing", t);
                 self.apply(
                     CommandKind::Land {
                         duration_s: duration,
@@ -640,13 +640,12 @@ impl Onboard {
                 tracing::warn!(
                     id = self.id,
                     t,
-                    dropped = self.queue.len(),
                     sigma_m = self.p_var.max().sqrt(),
                     "position uncertain: holding"
                 );
                 self.reference = Reference::Hold(FlatOutputs::hold(p, yaw));
                 self.mode = Mode::Hold;
-                self.queue.clear();
+                self.drop_queue(None, "health hold", t);
             }
             (Health::Nominal, Mode::Hold) => {
                 tracing::info!(id = self.id, t, "estimate healthy again: hovering");
@@ -689,17 +688,71 @@ impl Onboard {
 
     /// Apply every queued command due at `t`.
     fn run_queue(&mut self, t: f64) {
-        while self.queue.first().is_some_and(|(at, _)| *at <= t + 1e-9) {
+        while let Some(next) = self.queue.front_due(t) {
             // a formation waits for a running takeoff to finish (an agent
             // started late gets both at once and must leave the ground first)
-            if self.mode == Mode::Takeoff
-                && matches!(self.queue[0].1, CommandKind::Formation { .. })
-            {
+            if self.mode == Mode::Takeoff && matches!(next.command, CommandKind::Formation { .. }) {
                 break;
             }
-            let (_, cmd) = self.queue.remove(0);
-            self.apply(cmd, t);
+            let Some(q) = self.queue.pop_due(t) else {
+                break;
+            };
+            if q.is_operator_stop() {
+                self.operator_stop(q, t);
+            } else {
+                self.apply(q.command, t);
+            }
         }
+    }
+
+    /// The priority rule ([`crate::command_queue`]): the operator's `land`
+    /// or `hover` drops everything queued before it (and a pending incident
+    /// response), then takes effect. A hold on the ground keeps the robot
+    /// landed.
+    fn operator_stop(&mut self, q: Queued, t: f64) {
+        let why = format!("operator {}", command_queue::command_name(&q.command));
+        self.drop_queue(Some(q.seq), &why, t);
+        if self.rapid.cancel() {
+            tracing::warn!(
+                id = self.id,
+                t,
+                "pending incident response cancelled by the operator"
+            );
+        }
+        if self.mode == Mode::Landed && matches!(q.command, CommandKind::Hover) {
+            tracing::info!(
+                id = self.id,
+                t,
+                "operator hold while landed: staying on the ground"
+            );
+            return;
+        }
+        self.apply(q.command, t);
+    }
+
+    /// Drop the queue (entries queued before `before_seq`, or all of it),
+    /// logging what was dropped and why.
+    fn drop_queue(&mut self, before_seq: Option<u64>, why: &str, t: f64) {
+        let dropped = match before_seq {
+            Some(seq) => self.queue.drop_queued_before(seq),
+            None => self.queue.drop_all(),
+        };
+        if !dropped.is_empty() {
+            tracing::warn!(
+                id = self.id,
+                t,
+                by = why,
+                count = dropped.len(),
+                dropped = %command_queue::describe(&dropped),
+                "queued commands dropped"
+            );
+        }
+    }
+
+    /// Commands dropped from the queue by the operator's stop-class
+    /// commands and by health landings/holds, over the run.
+    pub fn dropped_commands(&self) -> u64 {
+        self.queue.dropped()
     }
 
     fn here(&self) -> (Vector3<f64>, f64) {
@@ -1002,6 +1055,7 @@ impl Onboard {
             p_var: self.p_var.into(),
             p_ref: reference.map(|r| r.p.into()),
             mode: self.mode_str().to_string(),
+            commands_dropped: self.queue.dropped(),
         };
         let state = est.map(|e| AgentState {
             schema: SCHEMA_VERSION,

@@ -102,6 +102,12 @@ impl RapidResponse {
         self.pending.take().map(|p| p.command)
     }
 
+    /// Forget a pending incident (the operator's stop-class command wins
+    /// over it); whether one was pending.
+    pub fn cancel(&mut self) -> bool {
+        self.pending.take().is_some()
+    }
+
     pub fn is_pending(&self) -> bool {
         self.pending.is_some()
     }

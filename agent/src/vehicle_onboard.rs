@@ -55,6 +55,15 @@ impl VehicleOnboard {
         }
     }
 
+    /// Queued commands dropped by the operator's stop-class commands and
+    /// health landings (ground robots queue none).
+    pub fn dropped_commands(&self) -> u64 {
+        match self {
+            Self::Multirotor(o) => o.dropped_commands(),
+            Self::Ground(_) => 0,
+        }
+    }
+
     /// An incident report (multirotors only).
     pub fn incident(
         &mut self,

@@ -24,6 +24,15 @@ pub struct Summary {
     pub exit_codes: Vec<(String, i32)>,
     pub run_dir: String,
     pub ok: bool,
+    /// Scenario `capt` steps refused because two robots would have come
+    /// closer than `2R` (the plans are in `capt-dispatch.json`); omitted
+    /// when none.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub capt_refused: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 impl Summary {
@@ -47,6 +56,7 @@ impl Summary {
             exit_codes: Vec::new(),
             run_dir: run_dir.to_string(),
             ok: true,
+            capt_refused: 0,
         }
     }
 }
@@ -55,7 +65,7 @@ impl Summary {
 pub fn agent_table(r: &PlantReport) -> String {
     let mut out = String::new();
     out.push_str(&format!(
-        "{:>4} {:<12} {:>7} {:>6} {:>9} {:>10} {:>9} {:>7} {:>22} {:<8}\n",
+        "{:>4} {:<12} {:>7} {:>6} {:>9} {:>10} {:>9} {:>7} {:>7} {:>22} {:<8}\n",
         "id",
         "vehicle",
         "ticks",
@@ -64,6 +74,7 @@ pub fn agent_table(r: &PlantReport) -> String {
         "track[mm]",
         "max[mm]",
         "contact",
+        "dropped",
         "final p [m]",
         "mode"
     ));
@@ -73,7 +84,7 @@ pub fn agent_table(r: &PlantReport) -> String {
     };
     for a in &r.agents {
         out.push_str(&format!(
-            "{:>4} {:<12} {:>7} {:>6} {:>9} {:>10} {:>9} {:>7} {:>22} {:<8}\n",
+            "{:>4} {:<12} {:>7} {:>6} {:>9} {:>10} {:>9} {:>7} {:>7} {:>22} {:<8}\n",
             a.id,
             a.vehicle,
             a.ticks,
@@ -82,6 +93,7 @@ pub fn agent_table(r: &PlantReport) -> String {
             mm(a.track_rmse_m),
             mm(Some(a.track_max_m)),
             a.collisions + a.crashes,
+            a.commands_dropped,
             format!(
                 "({:.2}, {:.2}, {:.2})",
                 a.final_p[0], a.final_p[1], a.final_p[2]

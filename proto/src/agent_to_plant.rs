@@ -58,6 +58,15 @@ pub struct Telemetry {
     /// Current mode (`landed`, `takeoff`, `hover`, `track`, `land`, ...;
     /// for ground robots the strategy state: `calibrate`, `collect`, ...).
     pub mode: String,
+    /// Queued commands the agent has dropped so far: the operator's `land`
+    /// or `hover` and the agent's health landing win over everything queued
+    /// before them. Sent only once non-zero.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub commands_dropped: u64,
+}
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -34,6 +34,10 @@ pub struct CaptReply {
     /// Beyond the contract: the solver's wall time on the coordinator, s.
     #[serde(default)]
     pub solve_time_s: f64,
+    /// Beyond the contract: the two robots (indices into `starts`) whose
+    /// distance is `min_separation_m`; absent below two robots.
+    #[serde(default)]
+    pub closest_pair: Option<[usize; 2]>,
 }
 
 /// Error payload of `reply_err` (CONTRACT.md).

@@ -104,6 +104,10 @@ pub struct AgentReport {
     /// Ground robots: targets deposited in the base; `None` for multirotors.
     #[serde(default)]
     pub score: Option<u32>,
+    /// Queued commands the agent dropped (its last telemetry's
+    /// `commands_dropped`).
+    #[serde(default)]
+    pub commands_dropped: u64,
 }
 
 /// Reply to a [`PlantRequest`].

@@ -55,6 +55,7 @@ fn actuators() -> AgentToPlant {
             p_var: [1e-6; 3],
             p_ref: Some([1.0, 2.0, 0.5]),
             mode: "track".into(),
+            commands_dropped: 2,
         },
     })
 }
@@ -178,6 +179,7 @@ fn report() -> PlantReport {
             collisions: 0,
             crashes: 0,
             score: None,
+            commands_dropped: 0,
         }],
         malformed: 0,
         finished: true,
@@ -217,6 +219,7 @@ fn wheels() -> AgentToPlant {
             p_var: [1e-5, 1e-5, 0.0],
             p_ref: None,
             mode: "collect".into(),
+            commands_dropped: 0,
         },
     })
 }

@@ -538,6 +538,9 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
             let rf = ans.and_then(|a| a.telemetry.p_ref.map(Vector3::from));
             let mode = ans.map(|a| a.telemetry.mode.as_str()).unwrap_or("missed");
             scorer.record(id, &state.p, est.as_ref(), rf.as_ref(), mode);
+            if let Some(a) = ans {
+                scorer.commands_dropped(id, a.telemetry.commands_dropped);
+            }
             if write_row {
                 if let Some(w) = telemetry.as_mut() {
                     let (roll, pitch, yaw) = so3::euler_rpy(&state.q);
@@ -742,6 +745,7 @@ fn report(
             collisions: per_agent_collisions.get(id).copied().unwrap_or(0),
             crashes: crashes.get(id).copied().unwrap_or(0),
             score: ground.score_of(*id),
+            commands_dropped: s.commands_dropped,
         })
         .collect();
     PlantReport {

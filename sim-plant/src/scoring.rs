@@ -16,6 +16,8 @@ pub struct AgentScore {
     pub track_max_m: f64,
     pub final_p: Vector3<f64>,
     pub final_mode: String,
+    /// The agent's count of dropped queued commands (its telemetry).
+    pub commands_dropped: u64,
 }
 
 impl AgentScore {
@@ -73,6 +75,12 @@ impl Scorer {
         if a.final_mode != mode {
             a.final_mode = mode.to_string();
         }
+    }
+
+    /// The agent reported `n` dropped queued commands so far.
+    pub fn commands_dropped(&mut self, id: u32, n: u64) {
+        let a = self.agents.entry(id).or_default();
+        a.commands_dropped = a.commands_dropped.max(n);
     }
 
     /// RMS over all agents and ticks.

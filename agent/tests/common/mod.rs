@@ -54,6 +54,15 @@ impl Tick {
 
 /// Fly the scenario's first vehicle with the onboard software on the true state.
 pub fn fly_on_truth(sc: &Scenario) -> Vec<Tick> {
+    fly_on_truth_with(sc, |_, _| {}).0
+}
+
+/// [`fly_on_truth`], calling `before_tick(t, onboard)` before every tick
+/// (to send operator commands as the node would); returns the onboard too.
+pub fn fly_on_truth_with(
+    sc: &Scenario,
+    mut before_tick: impl FnMut(f64, &mut Onboard),
+) -> (Vec<Tick>, Onboard) {
     let mut entry = sc.vehicles[0].clone();
     entry.estimator = EstimatorKind::Truth;
     let params = vehicle(&entry.vehicle);
@@ -78,6 +87,7 @@ pub fn fly_on_truth(sc: &Scenario) -> Vec<Tick> {
             q_wxyz: so3::quat_to_wxyz(&s.q),
             w: s.w.into(),
         });
+        before_tick(t, &mut onboard);
         let out = onboard.step(&frame);
         let ActuatorCommand::Rotors { speeds_rad_s } = out.command else {
             panic!(
@@ -103,5 +113,5 @@ pub fn fly_on_truth(sc: &Scenario) -> Vec<Tick> {
             obstacle_contacts: contacts,
         });
     }
-    log
+    (log, onboard)
 }
