@@ -147,6 +147,8 @@ pub struct CaptSolution {
     /// Exact smallest centre-to-centre distance between any two robots at
     /// any time (`+∞` for fewer than two robots), m.
     pub min_separation_m: f64,
+    /// The two robots that come that close (`None` below two robots).
+    pub closest: Option<ClosestPair>,
     /// Whether the separation assumption of CAPT holds
     /// (`separation.holds`).
     pub safe: bool,
@@ -215,12 +217,41 @@ fn dot(a: &[f64; 3], b: &[f64; 3]) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
+/// The pair of robots that come closest along synchronised straight lines.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClosestPair {
+    /// Indices of the two robots (into the starts), `i < j`.
+    pub i: usize,
+    pub j: usize,
+    /// Their smallest centre distance, m.
+    pub distance_m: f64,
+    /// Where along the lines it occurs: `β ∈ [0, 1]` (0 at the starts, 1
+    /// at the goals; the time follows from the time scaling).
+    pub beta: f64,
+}
+
+impl ClosestPair {
+    fn new(a: usize, b: usize, distance_m: f64, beta: f64) -> Self {
+        ClosestPair {
+            i: a.min(b),
+            j: a.max(b),
+            distance_m,
+            beta,
+        }
+    }
+}
+
 /// Exact minimum over time of the distance between robots `i` and `j` on
 /// synchronised straight lines: `d(β) = (1-β)(s_i - s_j) + β(g_i - g_j)` is
 /// affine in `β ∈ [0, 1]` (and `β(t)` covers `[0, 1]` monotonically), so the
 /// minimum is the clamped projection `β* = clamp(-a·b / b·b, 0, 1)` with
 /// `a = s_i - s_j`, `b = (g_i - g_j) - a`. Metres.
 pub fn pair_min_distance(si: &[f64; 3], gi: &[f64; 3], sj: &[f64; 3], gj: &[f64; 3]) -> f64 {
+    pair_closest(si, gi, sj, gj).0
+}
+
+/// [`pair_min_distance`] and the `β*` at which it occurs.
+pub fn pair_closest(si: &[f64; 3], gi: &[f64; 3], sj: &[f64; 3], gj: &[f64; 3]) -> (f64, f64) {
     let a = sub(si, sj);
     let e = sub(gi, gj);
     let b = sub(&e, &a);
@@ -231,22 +262,27 @@ pub fn pair_min_distance(si: &[f64; 3], gi: &[f64; 3], sj: &[f64; 3], gj: &[f64;
         0.0
     };
     let d = [a[0] + beta * b[0], a[1] + beta * b[1], a[2] + beta * b[2]];
-    dot(&d, &d).sqrt()
+    (dot(&d, &d).sqrt(), beta)
 }
 
 /// Smallest distance between two points of the set (`+∞` below two), m.
 /// O(n log n) with a k-d tree.
 pub fn min_pairwise_gap(points: &[[f64; 3]]) -> f64 {
+    closest_points(points).map_or(f64::INFINITY, |(_, _, d)| d)
+}
+
+/// The closest two points of the set and their distance, m (`None` below two).
+pub fn closest_points(points: &[[f64; 3]]) -> Option<(usize, usize, f64)> {
     if points.len() < 2 {
-        return f64::INFINITY;
+        return None;
     }
     let tree = KdTree::new(points);
     points
         .iter()
         .enumerate()
-        .filter_map(|(i, p)| tree.nearest_excluding(p, i).map(|(_, d)| d))
-        .fold(f64::INFINITY, f64::min)
-        .sqrt()
+        .filter_map(|(i, p)| tree.nearest_excluding(p, i).map(|(j, d2)| (i, j, d2)))
+        .min_by(|a, b| a.2.total_cmp(&b.2))
+        .map(|(i, j, d2)| (i.min(j), i.max(j), d2.sqrt()))
 }
 
 /// Exact smallest distance between any two robots at any time along the
@@ -261,11 +297,24 @@ pub fn min_pairwise_gap(points: &[[f64; 3]]) -> f64 {
 /// axis: small for CAPT plans (short, non-crossing segments), O(N²) in the
 /// worst case (all segments overlapping along every axis).
 pub fn min_separation(starts: &[[f64; 3]], targets: &[[f64; 3]]) -> f64 {
+    closest_pair(starts, targets).map_or(f64::INFINITY, |c| c.distance_m)
+}
+
+/// [`min_separation`] with the pair that attains it (`None` for fewer than
+/// two robots).
+pub fn closest_pair(starts: &[[f64; 3]], targets: &[[f64; 3]]) -> Option<ClosestPair> {
     let n = starts.len().min(targets.len());
     if n < 2 {
-        return f64::INFINITY;
+        return None;
     }
-    let mut best = min_pairwise_gap(&starts[..n]).min(min_pairwise_gap(&targets[..n]));
+    let at_starts = closest_points(&starts[..n]).map(|(i, j, d)| ClosestPair::new(i, j, d, 0.0));
+    let at_goals = closest_points(&targets[..n]).map(|(i, j, d)| ClosestPair::new(i, j, d, 1.0));
+    let mut closest = match (at_starts, at_goals) {
+        (Some(a), Some(b)) if b.distance_m < a.distance_m => b,
+        (Some(a), _) => a,
+        (None, b) => b?,
+    };
+    let mut best = closest.distance_m;
     let boxes: Vec<([f64; 3], [f64; 3])> = (0..n)
         .map(|i| {
             let lo = std::array::from_fn(|k| starts[i][k].min(targets[i][k]));
@@ -305,13 +354,14 @@ pub fn min_separation(starts: &[[f64; 3]], targets: &[[f64; 3]]) -> f64 {
             if gap2 >= best * best {
                 continue;
             }
-            let d = pair_min_distance(&starts[i], &targets[i], &starts[j], &targets[j]);
+            let (d, beta) = pair_closest(&starts[i], &targets[i], &starts[j], &targets[j]);
             if d < best {
                 best = d;
+                closest = ClosestPair::new(i, j, d, beta);
             }
         }
     }
-    best
+    Some(closest)
 }
 
 /// The CAPT separation assumption for radius `radius` (m), see the module
@@ -429,7 +479,8 @@ pub fn solve_with(
         .map(|(s, g)| squared_distance(s, g))
         .fold(0.0, f64::max);
     let duration_s = duration_for(max_d2.sqrt(), speed);
-    let min_separation_m = min_separation(starts, &targets);
+    let closest = closest_pair(starts, &targets);
+    let min_separation_m = closest.map_or(f64::INFINITY, |c| c.distance_m);
     let separation = separation_assumption(starts, goals, &a.goal_of, radius);
     Ok(CaptSolution {
         safe: separation.holds,
@@ -437,6 +488,7 @@ pub fn solve_with(
         cost: a.cost,
         duration_s,
         min_separation_m,
+        closest,
         separation,
         certificate: a.certificate,
     })
@@ -585,6 +637,50 @@ mod tests {
             assert!((sol.min_separation_m - brute_min_separation(&s, &t)).abs() < 1e-15);
         }
         assert_eq!(min_separation(&[[0.0; 3]], &[[1.0; 3]]), f64::INFINITY);
+        assert_eq!(closest_pair(&[[0.0; 3]], &[[1.0; 3]]), None);
+    }
+
+    /// The closest pair is the pair whose exact distance is the minimum,
+    /// with its β where the lines bring them closest; checked against all
+    /// pairs on random crossing and CAPT pairings.
+    #[test]
+    fn closest_pair_names_the_pair_of_the_minimum() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for &n in &[2usize, 3, 40, 200] {
+            let mut cloud =
+                || -> Vec<[f64; 3]> { (0..n).map(|_| [rng.gen(), rng.gen(), rng.gen()]).collect() };
+            let (s, g) = (cloud(), cloud());
+            let c = closest_pair(&s, &g).expect("two or more robots");
+            assert!(c.i < c.j && c.j < n);
+            let (d, beta) = pair_closest(&s[c.i], &g[c.i], &s[c.j], &g[c.j]);
+            assert!((d - c.distance_m).abs() < 1e-15, "{c:?}: pair distance {d}");
+            assert!((c.distance_m - brute_min_separation(&s, &g)).abs() < 1e-15);
+            assert!((0.0..=1.0).contains(&c.beta));
+            if c.beta > 0.0 && c.beta < 1.0 {
+                assert!((beta - c.beta).abs() < 1e-12);
+            }
+        }
+        // Goals 5 cm apart, starts 1 m apart, parallel lines converging:
+        // the pair is the one whose goals are closest, at β = 1.
+        let starts = [[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [2.0, 0.0, 1.0]];
+        let goals = [[0.0, 2.0, 1.0], [0.05, 2.0, 1.0], [2.0, 2.0, 1.0]];
+        let c = closest_pair(&starts, &goals).unwrap();
+        assert_eq!((c.i, c.j), (0, 1));
+        assert!(
+            (c.distance_m - 0.05).abs() < 1e-12 && c.beta == 1.0,
+            "{c:?}"
+        );
+        // A head-on crossing half way: β = 1/2, distance 0.
+        let c = closest_pair(
+            &[[0.0; 3], [2.0, 0.0, 0.0], [9.0, 9.0, 9.0]],
+            &[[2.0, 0.0, 0.0], [0.0; 3], [9.0, 9.0, 8.0]],
+        )
+        .unwrap();
+        assert_eq!((c.i, c.j), (0, 1));
+        assert!(
+            c.distance_m.abs() < 1e-15 && (c.beta - 0.5).abs() < 1e-15,
+            "{c:?}"
+        );
     }
 
     #[test]

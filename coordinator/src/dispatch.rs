@@ -9,7 +9,16 @@
 //! between the query and the dispatch are handled by re-planning with the
 //! new set (up to [`MAX_PLANS`] times), so every live agent gets a plan
 //! from the same solve, or none does.
+//!
+//! **No colliding lines.** Before anything is sent, the plan's exact
+//! minimum separation along the synchronised lines is computed here (not
+//! taken from the reply) with the pair that attains it; below `2R` the
+//! dispatch is refused as a whole ([`Refused`], naming that pair, their
+//! goals, the separation and `2R`) and no agent gets a line, so the robots
+//! keep what they were doing (hovering). This covers goals closer than
+//! `2R` as well as goals far enough apart whose straight lines meet.
 
+use crate::capt::closest_pair;
 use anyhow::{anyhow, bail, Context, Result};
 use nalgebra::Vector3;
 use serde::Serialize;
@@ -87,6 +96,116 @@ pub struct Dispatched {
     pub query_wall_s: f64,
     /// Solver time reported by the coordinator, s.
     pub solve_s: f64,
+    /// Whether the lines were sent (`false`: refused, see `refusal`).
+    pub sent: bool,
+    /// Why the plan was not sent.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub refusal: Option<Refusal>,
+}
+
+/// Why a plan was refused: two robots would come closer than `2R`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Refusal {
+    /// The two agents that would come closest.
+    pub ids: [AgentId; 2],
+    /// Their starts and assigned goals, m.
+    pub starts: [[f64; 3]; 2],
+    pub goals: [[f64; 3]; 2],
+    /// Their smallest centre distance along the lines, m.
+    pub separation_m: f64,
+    /// `2R`, m.
+    pub required_m: f64,
+    /// Where along the lines it occurs: 0 at the starts, 1 at the goals.
+    pub beta: f64,
+    /// `goals_too_close`, `starts_too_close` or `lines_meet`.
+    pub kind: &'static str,
+}
+
+impl std::fmt::Display for Refusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let [a, b] = self.ids;
+        let p = |x: &[f64; 3]| format!("({:.3}, {:.3}, {:.3})", x[0], x[1], x[2]);
+        let dist =
+            |x: &[f64; 3], y: &[f64; 3]| (0..3).map(|k| (x[k] - y[k]).powi(2)).sum::<f64>().sqrt();
+        let why = match self.kind {
+            "goals_too_close" => format!(
+                "their goals are {:.3} m apart",
+                dist(&self.goals[0], &self.goals[1])
+            ),
+            "starts_too_close" => format!(
+                "they start {:.3} m apart",
+                dist(&self.starts[0], &self.starts[1])
+            ),
+            _ => format!(
+                "their straight lines meet {:.0} % of the way",
+                100.0 * self.beta
+            ),
+        };
+        write!(
+            f,
+            "CAPT dispatch refused: robots {a} and {b} would come {:.3} m apart, below 2R = {:.3} m \
+             ({why}; robot {a} {} -> goal {}, robot {b} {} -> goal {}); no trajectory was sent",
+            self.separation_m,
+            self.required_m,
+            p(&self.starts[0]),
+            p(&self.goals[0]),
+            p(&self.starts[1]),
+            p(&self.goals[1]),
+        )
+    }
+}
+
+/// The error of a refused dispatch; it carries the plan that was not sent
+/// (with its [`Refusal`]), so callers can record it.
+#[derive(Debug, Clone)]
+pub struct Refused(pub Box<Dispatched>);
+
+impl std::fmt::Display for Refused {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match &self.0.refusal {
+            Some(r) => r.fmt(f),
+            None => write!(f, "CAPT dispatch refused"),
+        }
+    }
+}
+
+impl std::error::Error for Refused {}
+
+/// Check a plan (agent `ids`, their `starts` and assigned `goals`, in the
+/// same order) against `2R`: the closest pair along the synchronised
+/// straight lines must stay at least `2·radius_m` apart.
+pub fn check_separation(
+    ids: &[AgentId],
+    starts: &[[f64; 3]],
+    goals: &[[f64; 3]],
+    radius_m: f64,
+) -> Result<(), Refusal> {
+    let required_m = 2.0 * radius_m;
+    let Some(c) = closest_pair(starts, goals) else {
+        return Ok(());
+    };
+    // NaN compares false: a non-finite separation is refused too
+    if c.distance_m >= required_m {
+        return Ok(());
+    }
+    let gap =
+        |x: &[f64; 3], y: &[f64; 3]| (0..3).map(|k| (x[k] - y[k]).powi(2)).sum::<f64>().sqrt();
+    let kind = if gap(&goals[c.i], &goals[c.j]) < required_m {
+        "goals_too_close"
+    } else if gap(&starts[c.i], &starts[c.j]) < required_m {
+        "starts_too_close"
+    } else {
+        "lines_meet"
+    };
+    Err(Refusal {
+        ids: [ids[c.i], ids[c.j]],
+        starts: [starts[c.i], starts[c.j]],
+        goals: [goals[c.i], goals[c.j]],
+        separation_m: c.distance_m,
+        required_m,
+        beta: c.beta,
+        kind,
+    })
 }
 
 /// Ids of the live agents (liveliness tokens).
@@ -300,28 +419,8 @@ pub async fn dispatch(
     let ids: Vec<AgentId> = flying.iter().map(|(i, _)| *i).collect();
     let starts: Vec<[f64; 3]> = flying.iter().map(|(_, s)| s.p).collect();
     let goals: Vec<[f64; 3]> = reply.assignment.iter().map(|&j| all_goals[j]).collect();
-    for (k, (id, st)) in flying.iter().enumerate() {
-        let yaw = so3::quat_from_wxyz(st.q_wxyz)
-            .map(|q| so3::yaw_of(&q))
-            .unwrap_or(0.0);
-        let traj = Trajectory::line(
-            t0_s,
-            Vector3::from(starts[k]),
-            Vector3::from(goals[k]),
-            yaw,
-            reply.duration_s,
-        );
-        let cmd = AgentCommand {
-            schema: SCHEMA_VERSION,
-            at_t: Some(t0_s),
-            command: CommandKind::FollowTrajectory { trajectory: traj },
-        };
-        session
-            .put(keys.agent_command(*id), encode(&cmd)?)
-            .await
-            .map_err(|e| anyhow!("sending agent {id} its trajectory: {e}"))?;
-    }
-    Ok(Dispatched {
+    let refusal = check_separation(&ids, &starts, &goals, req.radius_m).err();
+    let plan = Dispatched {
         t0_s,
         duration_s: reply.duration_s,
         radius_m: req.radius_m,
@@ -336,7 +435,36 @@ pub async fn dispatch(
         replans,
         query_wall_s,
         solve_s: reply.solve_time_s,
-    })
+        sent: refusal.is_none(),
+        refusal,
+    };
+    if let Some(r) = &plan.refusal {
+        tracing::warn!(reason = %r, "CAPT lines not sent");
+        return Err(Refused(Box::new(plan)).into());
+    }
+    let (starts, goals) = (&plan.starts, &plan.goals);
+    for (k, (id, st)) in flying.iter().enumerate() {
+        let yaw = so3::quat_from_wxyz(st.q_wxyz)
+            .map(|q| so3::yaw_of(&q))
+            .unwrap_or(0.0);
+        let traj = Trajectory::line(
+            t0_s,
+            Vector3::from(starts[k]),
+            Vector3::from(goals[k]),
+            yaw,
+            plan.duration_s,
+        );
+        let cmd = AgentCommand {
+            schema: SCHEMA_VERSION,
+            at_t: Some(t0_s),
+            command: CommandKind::FollowTrajectory { trajectory: traj },
+        };
+        session
+            .put(keys.agent_command(*id), encode(&cmd)?)
+            .await
+            .map_err(|e| anyhow!("sending agent {id} its trajectory: {e}"))?;
+    }
+    Ok(plan)
 }
 
 #[cfg(test)]
@@ -380,6 +508,63 @@ mod tests {
         assert_eq!(for_set, set(&[0, 1]));
         assert_eq!(planned, 2, "the plan used is the one for two robots");
         assert_eq!(*plans.borrow(), vec![set(&[0, 1, 2]), set(&[0, 1])]);
+    }
+
+    /// Goals 5 cm apart (closer than the robots' size): refused, naming
+    /// the two robots, their goals, the separation and 2R.
+    #[test]
+    fn goals_closer_than_2r_are_refused_naming_the_closest_pair() {
+        let ids = [4, 7, 9];
+        let starts = [[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [2.0, 0.0, 1.0]];
+        let goals = [[0.0, 2.0, 1.0], [0.05, 2.0, 1.0], [2.0, 2.0, 1.0]];
+        let r = check_separation(&ids, &starts, &goals, 0.15).unwrap_err();
+        assert_eq!(r.ids, [4, 7]);
+        assert_eq!(r.goals, [goals[0], goals[1]]);
+        assert_eq!(r.kind, "goals_too_close");
+        assert!((r.separation_m - 0.05).abs() < 1e-12, "{r:?}");
+        assert!((r.required_m - 0.30).abs() < 1e-15);
+        let msg = r.to_string();
+        for needle in [
+            "robots 4 and 7",
+            "0.050 m apart",
+            "2R = 0.300 m",
+            "(0.050, 2.000, 1.000)",
+        ] {
+            assert!(msg.contains(needle), "'{msg}' should say '{needle}'");
+        }
+        // the same goals 0.30 m apart are accepted (2R exactly)
+        let goals = [[0.0, 2.0, 1.0], [0.30, 2.0, 1.0], [2.0, 2.0, 1.0]];
+        assert_eq!(check_separation(&ids, &starts, &goals, 0.15), Ok(()));
+        // one robot has no pair
+        assert_eq!(
+            check_separation(&[1], &starts[..1], &goals[..1], 0.15),
+            Ok(())
+        );
+    }
+
+    /// Goals and starts far apart but crossing lines: refused as meeting
+    /// half way; robots already too close are named as such.
+    #[test]
+    fn crossing_lines_and_close_starts_are_refused() {
+        // head-on along x, 0.1 m apart in height
+        let starts = [[0.0, 0.0, 1.0], [2.0, 0.0, 1.1]];
+        let goals = [[2.0, 0.0, 1.0], [0.0, 0.0, 1.1]];
+        let r = check_separation(&[0, 1], &starts, &goals, 0.15).unwrap_err();
+        assert_eq!(r.kind, "lines_meet");
+        // they pass each other half way, 0.1 m apart
+        assert!(
+            (r.beta - 0.5).abs() < 1e-12 && (r.separation_m - 0.1).abs() < 1e-12,
+            "{r:?}"
+        );
+        assert!(r.to_string().contains("meet 50 % of the way"), "{r}");
+        let starts = [[0.0, 0.0, 1.0], [0.2, 0.0, 1.0]];
+        let goals = [[0.0, 2.0, 1.0], [1.0, 2.0, 1.0]];
+        let r = check_separation(&[0, 1], &starts, &goals, 0.15).unwrap_err();
+        assert_eq!(r.kind, "starts_too_close");
+        assert!(
+            (r.separation_m - 0.2).abs() < 1e-12 && r.beta == 0.0,
+            "{r:?}"
+        );
     }
 
     /// A swarm that never settles gives up with a clear error.

@@ -64,6 +64,7 @@ pub fn answer_request(req: &CaptRequest, config: &QueryConfig) -> Result<CaptRep
         safe: sol.safe,
         certified: sol.certificate.certified,
         solve_time_s: t0.elapsed().as_secs_f64(),
+        closest_pair: sol.closest.map(|c| [c.i, c.j]),
     })
 }
 
@@ -99,6 +100,7 @@ mod tests {
         // T = 15/8 · d_max / v_max = 15/8 · 1 / 2
         assert!((r.duration_s - 15.0 / 16.0).abs() < 1e-12);
         assert!((r.min_separation_m - 2.0).abs() < 1e-12);
+        assert_eq!(r.closest_pair, Some([0, 1]));
         assert!(r.safe && r.certified);
     }
 

@@ -3,7 +3,7 @@
 //! the run summary.
 
 use crate::binaries;
-use crate::capt_dispatch::{self, DispatchRequest, Dispatched, StateCache};
+use crate::capt_dispatch::{self, DispatchRequest, Dispatched, Refused, StateCache};
 use crate::children::{self, Fleet};
 use crate::summary::{agent_table, Summary};
 use anyhow::{anyhow, bail, Context, Result};
@@ -335,7 +335,17 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
                         );
                         dispatches.push(d);
                     }
-                    Ok(Err(e)) => break Some(format!("capt step failed: {e:#}")),
+                    // a refused plan (robots would come closer than 2R):
+                    // nothing was sent, the robots keep hovering, the run goes on
+                    Ok(Err(e)) => match e.downcast::<Refused>() {
+                        Ok(Refused(plan)) => {
+                            if let Some(r) = &plan.refusal {
+                                eprintln!("  capt: {r}");
+                            }
+                            dispatches.push(*plan);
+                        }
+                        Err(e) => break Some(format!("capt step failed: {e:#}")),
+                    },
                     Err(e) => break Some(format!("capt step failed: {e}")),
                 }
             }
@@ -442,6 +452,13 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
             serde_json::to_string_pretty(&dispatches)?,
         )?;
     }
+    let capt_refused = dispatches.iter().filter(|d| !d.sent).count();
+    if capt_refused > 0 {
+        eprintln!(
+            "warning: {capt_refused} capt step(s) refused (robots would come closer than 2R), see {}",
+            run_dir.join("capt-dispatch.json").display()
+        );
+    }
     if !capt_steps.is_empty() {
         eprintln!(
             "warning: {} capt step(s) never ran (the run ended first)",
@@ -476,6 +493,7 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
         wall_time_s,
         &run_dir.display().to_string(),
     );
+    summary.capt_refused = capt_refused;
     let mut ok = agents_done;
     for (i, p) in fleet.procs.iter().enumerate() {
         let code = p.status.and_then(|s| s.code()).unwrap_or(-1);

@@ -452,6 +452,35 @@ fn swarm_capt_dispatches_a_running_swarm() -> Result<()> {
         );
         std::thread::sleep(Duration::from_millis(500));
     };
+    // while they fly, a dispatch to goals 5 cm apart is refused: exit 1,
+    // the closest pair named, the refused plan on stdout, nothing sent
+    // (the arrivals below are those of the first plan)
+    let close = dir.join("close.json");
+    std::fs::write(
+        &close,
+        "[[0.5, 1.5, 1.5], [0.55, 1.5, 1.5], [0.6, 1.5, 1.5]]",
+    )?;
+    let refused = Command::new(bin("swarm"))
+        .args(["capt", "--goals", &close.display().to_string(), "--json"])
+        .args(["--ns", &net.ns, "--connect", &net.endpoint])
+        .output()?;
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert_eq!(refused.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("CAPT dispatch refused") && err.contains("2R = 0.300 m"),
+        "{err}"
+    );
+    let shown: serde_json::Value = serde_json::from_str(
+        String::from_utf8_lossy(&refused.stdout)
+            .lines()
+            .last()
+            .unwrap_or(""),
+    )?;
+    assert_eq!(shown["sent"], false, "{shown}");
+    assert!(
+        (f(&shown["refusal"]["separation_m"]) - 0.05).abs() < 1e-6,
+        "{shown}"
+    );
     let out = up.wait_with_output()?;
     assert!(
         out.status.success(),
@@ -473,4 +502,93 @@ fn swarm_capt_dispatches_a_running_swarm() -> Result<()> {
     };
     check_arrivals(&run, &plan);
     Ok(())
+}
+
+/// A `capt` step whose goals are 5 cm apart (closer than 2R = 0.30 m, the
+/// robots' own size): the dispatch is refused, naming the closest pair;
+/// no line is sent, so the robots keep hovering where they were.
+#[test]
+fn a_capt_step_with_goals_closer_than_2r_is_refused_and_the_robots_hold() {
+    const R_M: f64 = 0.15;
+    const T_STEP_S: f64 = 4.0;
+    // hovering robots hold their point within the controller's error
+    const HOLD_M: f64 = 0.03;
+    let dir = tempdir("captclose").unwrap();
+    let scenario = dir.join("close.toml");
+    let goals = [
+        [0.0, 2.0, 1.0],
+        [0.05, 2.0, 1.0],
+        [0.10, 2.0, 1.0],
+        [0.15, 2.0, 1.0],
+    ];
+    let goals_toml: Vec<String> = goals
+        .iter()
+        .map(|g| format!("[{}, {}, {}]", g[0], g[1], g[2]))
+        .collect();
+    std::fs::write(
+        &scenario,
+        format!(
+            "name = \"capt-close\"\nduration_s = 9.0\n[sim]\naero = false\n\
+             [[groups]]\ncount = 4\nvehicle = \"crazyflie\"\nspacing_m = 1.0\ncolumns = 4\n\
+             [[mission]]\nat_s = 0.2\naction = {{ type = \"takeoff\", height_m = 1.0, duration_s = 2.0 }}\n\
+             [[mission]]\nat_s = {T_STEP_S}\naction = {{ type = \"capt\", radius_m = {R_M}, v_max_m_s = 1.0, lead_s = 1.0, goals_m = [{}] }}\n",
+            goals_toml.join(", ")
+        ),
+    )
+    .unwrap();
+    let run = swarm_up(&scenario, "captclose", &["--no-plot"]).unwrap();
+    let s = &run.summary;
+    assert_eq!(s["collisions"], 0, "{s}");
+    assert_eq!(s["ok"], true, "{s}");
+    assert_eq!(s["capt_refused"], 1, "{s}");
+    assert!(
+        run.stderr().contains("CAPT dispatch refused"),
+        "{}",
+        run.stderr()
+    );
+    let plans: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.dir.join("capt-dispatch.json")).unwrap())
+            .unwrap();
+    let plan = &plans[0];
+    assert_eq!(plan["sent"], false, "{plan}");
+    let r = &plan["refusal"];
+    assert_eq!(r["kind"], "goals_too_close", "{r}");
+    assert!((f(&r["required_m"]) - 2.0 * R_M).abs() < 1e-12, "{r}");
+    let sep = f(&r["separation_m"]);
+    // the assigned goals of neighbouring robots are 5 cm apart
+    assert!((sep - 0.05).abs() < 1e-6, "{r}");
+    let pair: Vec<[f64; 3]> = (0..2)
+        .map(|k| std::array::from_fn(|i| f(&r["goals"][k][i])))
+        .collect();
+    assert!(pair.iter().all(|g| goals.contains(g)), "{r}");
+    let ids: Vec<u64> = (0..2).map(|k| r["ids"][k].as_u64().unwrap()).collect();
+    assert!(ids[0] != ids[1] && ids.iter().all(|&i| i < 4), "{r}");
+    // the robots hold where they hovered at the step
+    let tel = run.telemetry().unwrap();
+    let mut worst: f64 = 0.0;
+    for id in 0..4u32 {
+        let rows: Vec<&Row> = tel
+            .rows
+            .iter()
+            .filter(|r| r.id == id && r.t >= T_STEP_S)
+            .collect();
+        let p0 = rows.first().map(|r| r.p).expect("telemetry after the step");
+        for row in &rows {
+            let d = (0..3)
+                .map(|k| (row.p[k] - p0[k]).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            worst = worst.max(d);
+            assert!(
+                d < HOLD_M,
+                "agent {id} moved {d:.3} m by t = {:.2} s",
+                row.t
+            );
+            assert_ne!(row.mode, "track", "agent {id} got a line");
+        }
+    }
+    eprintln!(
+        "refused: robots {ids:?}, separation {sep:.3} m < 2R = {:.2} m; robots held within {worst:.4} m",
+        2.0 * R_M
+    );
 }
