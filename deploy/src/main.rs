@@ -11,6 +11,7 @@ mod launcher;
 mod plan;
 mod plot;
 mod query;
+mod stop_cli;
 mod summary;
 
 use anyhow::{bail, Result};
@@ -92,6 +93,12 @@ enum Cmd {
     /// Put every agent of a running swarm into a formation (anonymous,
     /// neighbour-relative; leaders carry the absolute pose).
     Formation(formation_cli::FormationArgs),
+    /// Land every agent of a running swarm (or `--id N`): wins over all
+    /// they have queued, their mission's remaining steps included.
+    Land(stop_cli::LandArgs),
+    /// Hold every agent of a running swarm where it is (or `--id N`): wins
+    /// over all they have queued, their mission's remaining steps included.
+    Hover(stop_cli::StopArgs),
     /// Report an incident next to a building: the swarm takes positions
     /// around it (CAPT by the coordinator when up, else the local rules).
     Incident(incident_cli::IncidentArgs),
@@ -314,6 +321,18 @@ fn main() {
                 println!("{}", formation_cli::send(&net, &args).await?);
                 Ok(true)
             }
+            Cmd::Land(args) => {
+                let net = operator_net(args.stop.net.clone());
+                let cmd = stop_cli::land_command(&args)?;
+                println!("{}", stop_cli::send(&net, &args.stop, cmd).await?);
+                Ok(true)
+            }
+            Cmd::Hover(args) => {
+                let net = operator_net(args.net.clone());
+                let cmd = swarm_proto::operator::CommandKind::Hover;
+                println!("{}", stop_cli::send(&net, &args, cmd).await?);
+                Ok(true)
+            }
             Cmd::Capt {
                 net,
                 goals,
@@ -340,7 +359,19 @@ fn main() {
                         state_timeout: std::time::Duration::from_secs(5),
                     },
                 )
-                .await?;
+                .await;
+                let d = match d {
+                    Ok(d) => d,
+                    Err(e) => {
+                        // a refused plan is still shown (with its refusal)
+                        if let (true, Some(r)) = (json, e.downcast_ref::<capt_dispatch::Refused>()) {
+                            println!("{}", serde_json::to_string(&r.0)?);
+                        }
+                        drop(cache);
+                        let _ = session.close().await;
+                        return Err(e);
+                    }
+                };
                 eprintln!(
                     "capt: {} agents assigned (certified {}, safe {}), start t = {:.2} s, duration {:.2} s, min separation {:.3} m",
                     d.ids.len(), d.certified, d.safe, d.t0_s, d.duration_s, d.min_separation_m
