@@ -8,6 +8,7 @@
 //! publishes their outputs.
 
 pub mod command_limits;
+pub mod command_queue;
 pub mod control;
 pub mod estimation;
 pub mod formation;

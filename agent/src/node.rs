@@ -510,6 +510,10 @@ pub async fn run(args: AgentArgs) -> Result<()> {
             all.merge(&b.stats);
         }
         swarm_proto::codec::log_rejections(&all);
+        tracing::info!(
+            dropped = g.onboard.dropped_commands(),
+            "queued commands dropped by stop-class commands over the run"
+        );
         if let Some(f) = g.onboard.filter_stats() {
             tracing::info!(
                 mocap_fused = f.mocap.fused,

@@ -31,6 +31,11 @@ pub struct Summary {
     pub rejected_messages: Rejected,
     /// Actuator commands the plant clamped to their vehicle's limits.
     pub clamped_commands: u64,
+    /// Scenario `capt` steps refused because two robots would have come
+    /// closer than `2R` (the plans are in `capt-dispatch.json`); omitted
+    /// when none.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub capt_refused: usize,
 }
 
 /// Refused messages of a run: each process logs its counters at exit
@@ -74,6 +79,10 @@ impl Rejected {
     }
 }
 
+fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
+
 impl Summary {
     pub fn from_report(scenario: &str, r: &PlantReport, wall_time_s: f64, run_dir: &str) -> Self {
         Self {
@@ -97,6 +106,7 @@ impl Summary {
             ok: true,
             rejected_messages: Rejected::default(),
             clamped_commands: r.clamped_commands,
+            capt_refused: 0,
         }
     }
 }
@@ -105,7 +115,7 @@ impl Summary {
 pub fn agent_table(r: &PlantReport) -> String {
     let mut out = String::new();
     out.push_str(&format!(
-        "{:>4} {:<12} {:>7} {:>6} {:>9} {:>10} {:>9} {:>7} {:>22} {:<8}\n",
+        "{:>4} {:<12} {:>7} {:>6} {:>9} {:>10} {:>9} {:>7} {:>7} {:>22} {:<8}\n",
         "id",
         "vehicle",
         "ticks",
@@ -114,6 +124,7 @@ pub fn agent_table(r: &PlantReport) -> String {
         "track[mm]",
         "max[mm]",
         "contact",
+        "dropped",
         "final p [m]",
         "mode"
     ));
@@ -123,7 +134,7 @@ pub fn agent_table(r: &PlantReport) -> String {
     };
     for a in &r.agents {
         out.push_str(&format!(
-            "{:>4} {:<12} {:>7} {:>6} {:>9} {:>10} {:>9} {:>7} {:>22} {:<8}\n",
+            "{:>4} {:<12} {:>7} {:>6} {:>9} {:>10} {:>9} {:>7} {:>7} {:>22} {:<8}\n",
             a.id,
             a.vehicle,
             a.ticks,
@@ -132,6 +143,7 @@ pub fn agent_table(r: &PlantReport) -> String {
             mm(a.track_rmse_m),
             mm(Some(a.track_max_m)),
             a.collisions + a.crashes,
+            a.commands_dropped,
             format!(
                 "({:.2}, {:.2}, {:.2})",
                 a.final_p[0], a.final_p[1], a.final_p[2]
