@@ -39,7 +39,7 @@ pub const QUINTIC_PEAK_RATE: f64 = 15.0 / 8.0;
 pub const DEFAULT_SPEED_M_S: f64 = 1.0;
 
 /// Default limit on the number of robots.
-pub const DEFAULT_MAX_ROBOTS: usize = 20_000;
+pub const DEFAULT_MAX_ROBOTS: usize = 100_000;
 
 /// Default limit on the number of goals.
 pub const DEFAULT_MAX_GOALS: usize = 200_000;
@@ -234,38 +234,42 @@ pub fn pair_min_distance(si: &[f64; 3], gi: &[f64; 3], sj: &[f64; 3], gj: &[f64;
     dot(&d, &d).sqrt()
 }
 
-/// Smallest distance between two points of the set (`+∞` below two), m.
-/// O(n log n) with a k-d tree.
-pub fn min_pairwise_gap(points: &[[f64; 3]]) -> f64 {
+/// Distance from each point to its nearest other point of the set (empty
+/// below two points), m. O(n log n) with a k-d tree.
+pub fn nearest_neighbour_distances(points: &[[f64; 3]]) -> Vec<f64> {
     if points.len() < 2 {
-        return f64::INFINITY;
+        return Vec::new();
     }
     let tree = KdTree::new(points);
     points
         .iter()
         .enumerate()
-        .filter_map(|(i, p)| tree.nearest_excluding(p, i).map(|(_, d)| d))
-        .fold(f64::INFINITY, f64::min)
-        .sqrt()
+        .filter_map(|(i, p)| tree.nearest_excluding(p, i).map(|(_, d)| d.sqrt()))
+        .collect()
 }
 
-/// Exact smallest distance between any two robots at any time along the
-/// synchronised straight lines from `starts[i]` to `targets[i]` (`+∞` for
-/// fewer than two robots), m.
-///
-/// Exact per pair ([`pair_min_distance`]); pairs are pruned with a
-/// sweep-and-prune over the bounding boxes of the swept segments (two robots
-/// can only come within `D` if their boxes are within `D`), with `D` the best
-/// distance so far, initialised with the closest pair of starts and of
-/// targets. Cost O(N log N + P) for P box pairs within `D` along the sweep
-/// axis: small for CAPT plans (short, non-crossing segments), O(N²) in the
-/// worst case (all segments overlapping along every axis).
-pub fn min_separation(starts: &[[f64; 3]], targets: &[[f64; 3]]) -> f64 {
+/// Smallest distance between two points of the set (`+∞` below two), m.
+/// O(n log n) with a k-d tree.
+pub fn min_pairwise_gap(points: &[[f64; 3]]) -> f64 {
+    nearest_neighbour_distances(points)
+        .into_iter()
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// Largest number of time slabs of [`min_separation`].
+pub const MAX_SEPARATION_SLABS: usize = 256;
+
+/// Largest grid extent, in cells per axis, of [`min_separation`] (beyond
+/// it, the sweep over whole segments is used): far below 2^53, so cell
+/// indices are exact integers.
+const MAX_CELLS_PER_AXIS: f64 = 1e12;
+
+/// [`min_separation`] by one sweep-and-prune over the bounding boxes of the
+/// whole segments along the axis of largest spread, starting from the
+/// upper bound `best`: exact, O(N log N + P) for P box pairs within `best`
+/// along that axis (O(N²) when all segments overlap along it).
+fn min_separation_sweep(starts: &[[f64; 3]], targets: &[[f64; 3]], mut best: f64) -> f64 {
     let n = starts.len().min(targets.len());
-    if n < 2 {
-        return f64::INFINITY;
-    }
-    let mut best = min_pairwise_gap(&starts[..n]).min(min_pairwise_gap(&targets[..n]));
     let boxes: Vec<([f64; 3], [f64; 3])> = (0..n)
         .map(|i| {
             let lo = std::array::from_fn(|k| starts[i][k].min(targets[i][k]));
@@ -273,7 +277,6 @@ pub fn min_separation(starts: &[[f64; 3]], targets: &[[f64; 3]]) -> f64 {
             (lo, hi)
         })
         .collect();
-    // Sweep along the axis with the largest spread of box centres.
     let mut axis = 0;
     let mut spread = f64::NEG_INFINITY;
     for k in 0..3 {
@@ -308,6 +311,130 @@ pub fn min_separation(starts: &[[f64; 3]], targets: &[[f64; 3]]) -> f64 {
             let d = pair_min_distance(&starts[i], &targets[i], &starts[j], &targets[j]);
             if d < best {
                 best = d;
+            }
+        }
+    }
+    best
+}
+
+/// Exact smallest distance between any two robots at any time along the
+/// synchronised straight lines from `starts[i]` to `targets[i]` (`+∞` for
+/// fewer than two robots), m.
+///
+/// Exact per pair ([`pair_min_distance`]). Pairs are pruned in time slabs:
+/// all robots share the path parameter `β ∈ [0, 1]`, so `[0, 1]` is cut
+/// into `K` slabs and, in each, robot `i` stays in the bounding box of its
+/// sub-segment `s_i + β (g_i - s_i)`, `β` in the slab. Two robots can come
+/// within `D` during a slab only if their boxes are within `D`; boxes are
+/// binned in a uniform grid of cells of side (largest box side + `D`), so
+/// only the 27 neighbouring cells are looked at. `D` is the best distance
+/// so far, initialised with the closest pair of starts and of targets.
+/// `K = ⌈longest move / median nearest-neighbour distance of the starts⌉`
+/// (at most [`MAX_SEPARATION_SLABS`]) makes the boxes about as small as the
+/// spacing, so each robot meets O(1) others per slab: O(K·N log N) overall
+/// for CAPT plans (formation changes included, where every robot moves far
+/// compared with the spacing), where a single sweep over whole segments was
+/// O(N²).
+pub fn min_separation(starts: &[[f64; 3]], targets: &[[f64; 3]]) -> f64 {
+    let n = starts.len().min(targets.len());
+    if n < 2 {
+        return f64::INFINITY;
+    }
+    let (starts, targets) = (&starts[..n], &targets[..n]);
+    let mut nn = nearest_neighbour_distances(starts);
+    let mut best = nn
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min)
+        .min(min_pairwise_gap(targets));
+    let moves: Vec<[f64; 3]> = (0..n).map(|i| sub(&targets[i], &starts[i])).collect();
+    let longest = moves.iter().map(|d| dot(d, d)).fold(0.0, f64::max).sqrt();
+    if best <= 0.0 || longest <= 0.0 || !longest.is_finite() {
+        return best;
+    }
+    let mid = nn.len() / 2;
+    let (_, median, _) = nn.select_nth_unstable_by(mid, f64::total_cmp);
+    let spacing = median.max(best);
+    let slabs = ((longest / spacing).ceil() as usize).clamp(1, MAX_SEPARATION_SLABS);
+    let mut order: Vec<u32> = (0..n as u32).collect();
+    let mut lo = vec![[0.0; 3]; n];
+    let mut hi = vec![[0.0; 3]; n];
+    let mut cell = vec![[0i64; 3]; n];
+    for k in 0..slabs {
+        let (b0, b1) = (k as f64 / slabs as f64, (k + 1) as f64 / slabs as f64);
+        let mut side: f64 = 0.0;
+        let mut origin = [f64::INFINITY; 3];
+        for i in 0..n {
+            for a in 0..3 {
+                let p0 = starts[i][a] + b0 * moves[i][a];
+                let p1 = starts[i][a] + b1 * moves[i][a];
+                lo[i][a] = p0.min(p1);
+                hi[i][a] = p0.max(p1);
+                side = side.max(hi[i][a] - lo[i][a]);
+                origin[a] = origin[a].min(lo[i][a]);
+            }
+        }
+        // Boxes within `best` of each other have their low corners in the
+        // same or adjacent cells (box sides <= `side`).
+        let size = side + best;
+        let mut cells_per_axis: f64 = 0.0;
+        for i in 0..n {
+            for a in 0..3 {
+                cells_per_axis = cells_per_axis.max((hi[i][a] - origin[a]) / size);
+            }
+        }
+        if !(cells_per_axis < MAX_CELLS_PER_AXIS) {
+            // Extreme spreads (far-apart groups with tiny gaps): cell
+            // indices would lose integer precision.
+            return min_separation_sweep(starts, targets, best);
+        }
+        for i in 0..n {
+            cell[i] = std::array::from_fn(|a| ((lo[i][a] - origin[a]) / size).floor() as i64);
+        }
+        // Nearly sorted from the previous slab: a stable (run-adaptive) sort.
+        order.sort_by_key(|&i| cell[i as usize]);
+        let key = |p: usize| cell[order[p] as usize];
+        // For each of the 9 neighbouring columns (dx, dy), the range of
+        // sorted positions with cells (x+dx, y+dy, z-1 ..= z+1); both ends
+        // only move forward as the position advances.
+        let mut from = [0usize; 9];
+        let mut to = [0usize; 9];
+        for p in 0..n {
+            let c = key(p);
+            let i = order[p] as usize;
+            for (col, (f, t)) in from.iter_mut().zip(to.iter_mut()).enumerate() {
+                let dx = (col / 3) as i64 - 1;
+                let dy = (col % 3) as i64 - 1;
+                let first = [
+                    c[0].saturating_add(dx),
+                    c[1].saturating_add(dy),
+                    c[2].saturating_sub(1),
+                ];
+                let last = [first[0], first[1], c[2].saturating_add(1)];
+                while *f < n && key(*f) < first {
+                    *f += 1;
+                }
+                if *t < *f {
+                    *t = *f;
+                }
+                while *t < n && key(*t) <= last {
+                    *t += 1;
+                }
+                for q in (*f).max(p + 1)..*t {
+                    let j = order[q] as usize;
+                    let mut gap2 = 0.0;
+                    for a in 0..3 {
+                        let g = (lo[j][a] - hi[i][a]).max(lo[i][a] - hi[j][a]).max(0.0);
+                        gap2 += g * g;
+                    }
+                    if gap2 >= best * best {
+                        continue;
+                    }
+                    let d = pair_min_distance(&starts[i], &targets[i], &starts[j], &targets[j]);
+                    if d < best {
+                        best = d;
+                    }
+                }
             }
         }
     }
@@ -585,6 +712,53 @@ mod tests {
             assert!((sol.min_separation_m - brute_min_separation(&s, &t)).abs() < 1e-15);
         }
         assert_eq!(min_separation(&[[0.0; 3]], &[[1.0; 3]]), f64::INFINITY);
+    }
+
+    #[test]
+    fn slabbed_min_separation_equals_all_pairs_on_formation_changes() {
+        // Long moves compared with the spacing (every robot travels tens of
+        // spacings: many slabs), tight clusters, and two groups 1e13 m
+        // apart (more than 1e12 cells per axis: the sweep fallback).
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        for case in 0..4 {
+            let n = 700;
+            let s: Vec<[f64; 3]> = (0..n)
+                .map(|k| {
+                    let c = if case == 1 {
+                        (k % 5) as f64 * 20.0
+                    } else {
+                        0.0
+                    };
+                    std::array::from_fn(|a| {
+                        let far = if case == 3 && k % 2 == 0 && a == 0 {
+                            1e13
+                        } else {
+                            0.0
+                        };
+                        far + c + if case == 1 { 2.0 } else { 30.0 } * rng.gen::<f64>()
+                    })
+                })
+                .collect();
+            let g: Vec<[f64; 3]> = s
+                .iter()
+                .map(|p| {
+                    let j = [rng.gen::<f64>(), rng.gen::<f64>(), rng.gen::<f64>()];
+                    match case {
+                        // Stretched along x, shrunk along y, moved.
+                        0 | 1 => [1.5 * p[0] + 40.0, 0.6 * p[1] + 10.0 + j[1], p[2]],
+                        3 => [p[0] + 3.0 * j[0], p[1] + 3.0 * j[1], p[2]],
+                        // Random crossing goals.
+                        _ => [30.0 * j[0], 30.0 * j[1], 30.0 * j[2]],
+                    }
+                })
+                .collect();
+            let fast = min_separation(&s, &g);
+            let brute = brute_min_separation(&s, &g);
+            assert!(
+                (fast - brute).abs() <= 1e-12 * brute.max(1.0),
+                "case {case}: {fast} vs {brute}"
+            );
+        }
     }
 
     #[test]

@@ -5,13 +5,19 @@
 //!
 //! Method ([`solve_assignment`]):
 //!
-//! 1. candidate pairs = the `k` nearest goals of each robot, the nearest
-//!    robots of each goal, and a greedy nearest-free-goal matching (so the
-//!    candidate graph has a perfect matching) ([`kd_tree`]);
+//! 0. for large square problems (`M = N >= multiscale_min_robots`), initial
+//!    column duals `v` from a coarse level: the same problem on `N / r`
+//!    random starts and goals, solved recursively, its duals prolonged to
+//!    all goals by the c-transform ([`multiscale`]); otherwise `v = 0`;
+//! 1. candidate pairs = the `k` goals of each robot of smallest reduced cost
+//!    `c_ij - v_j` (its nearest goals when `v = 0`), the robots of smallest
+//!    `c_ij - u_i` of each goal, and a greedy matching of each robot to its
+//!    cheapest free goal (so the candidate graph has a perfect matching)
+//!    ([`kd_tree`], weighted queries);
 //! 2. solve the sparse problem: greedy start, augmenting row reduction and
 //!    shortest augmenting paths ([`sparse_shortest_augmenting_path`]); as a
 //!    safety net, rows whose search finds no free goal get twice as many
-//!    nearest candidates;
+//!    candidates (in reduced cost for the current duals);
 //! 3. certify optimality over **all** `N x M` pairs with the LP dual
 //!    ([`dual_certificate`]); add violating pairs and re-solve (warm-started
 //!    for `M = N`, from zero duals for `M > N`) until none remain.
@@ -27,8 +33,10 @@
 //! [`dual_certificate::CertificateRound::certified`].
 
 pub mod dual_certificate;
+pub mod gaussian_transport_map;
 pub mod jonker_volgenant;
 pub mod kd_tree;
+pub mod multiscale;
 pub mod sparse_shortest_augmenting_path;
 
 use dual_certificate::certify;
@@ -58,6 +66,19 @@ pub struct AssignmentConfig {
     /// For `M = N`, solve on centred clouds (same optimum, better
     /// candidates when goals are far from starts).
     pub center_square: bool,
+    /// For `M = N`, solve on clouds aligned by the Gaussian optimal
+    /// transport map of their moments ([`gaussian_transport_map`]: same
+    /// optimum; a formation stretched, shrunk or moved becomes its own
+    /// start formation), then certify in the original coordinates.
+    /// Implies centring.
+    pub align_square: bool,
+    /// Coarsening ratio `r` of the coarse-to-fine initial duals
+    /// ([`multiscale`], `M = N` only): the coarse level has `N / r` robots
+    /// and goals. Below 2, no coarse level.
+    pub multiscale_ratio: usize,
+    /// Smallest `N` solved through a coarse level (smaller square problems
+    /// start from zero duals).
+    pub multiscale_min_robots: usize,
 }
 
 impl Default for AssignmentConfig {
@@ -71,6 +92,9 @@ impl Default for AssignmentConfig {
             max_rounds: 200,
             max_added_per_row: 16,
             center_square: true,
+            align_square: true,
+            multiscale_ratio: 0,
+            multiscale_min_robots: 1500,
         }
     }
 }
@@ -109,6 +133,9 @@ pub struct Certificate {
     pub searches: usize,
     /// Columns scanned by those searches.
     pub scanned_columns: usize,
+    /// Coarse levels solved for the initial duals ([`multiscale`]; 0: the
+    /// solve started from zero duals).
+    pub coarse_levels: usize,
 }
 
 /// An optimal assignment.
@@ -189,7 +216,14 @@ pub fn solve_assignment(
     }
     check_finite(starts, "starts")?;
     check_finite(goals, "goals")?;
-    if n == m && n > 0 && config.center_square {
+    if n == m && n > 0 && config.align_square {
+        if let Some(a) = solve_aligned(starts, goals, config)? {
+            return Ok(a);
+        }
+        // Not certified in the original coordinates (rounding of the
+        // alignment on extreme inputs): solve them directly.
+    }
+    if n == m && n > 0 && (config.center_square || config.align_square) {
         // M = N: Σ_i |(s_i - a) - (g_φ(i) - b)|² differs from the original
         // cost by a constant for every φ (the cross terms sum over all rows
         // and all columns), so centring both clouds (a, b their centroids)
@@ -207,7 +241,7 @@ pub fn solve_assignment(
                 .collect()
         };
         let (cs, cg) = (centred(starts), centred(goals));
-        let mut a = solve_checked(&cs, &cg, config)?;
+        let (mut a, _) = solve_checked(&cs, &cg, config)?;
         let cost: f64 = a
             .goal_of
             .iter()
@@ -218,34 +252,147 @@ pub fn solve_assignment(
         a.cost = cost;
         return Ok(a);
     }
-    solve_checked(starts, goals, config)
+    solve_checked(starts, goals, config).map(|(a, _)| a)
 }
 
-/// [`solve_assignment`] on validated input, without centring.
+/// Square problem on the clouds aligned by [`gaussian_transport_map::align`]
+/// (same optimal assignments), certified afterwards in the original
+/// coordinates with the duals carried over (`v_j = v'_j - β_j`, see
+/// below). `None` when that final certificate fails.
+fn solve_aligned(
+    starts: &[[f64; 3]],
+    goals: &[[f64; 3]],
+    config: &AssignmentConfig,
+) -> Result<Option<Assignment>, AssignmentError> {
+    let (s2, g2) = gaussian_transport_map::align(starts, goals);
+    let (mut a, v2) = solve_checked(&s2, &g2, config)?;
+    if !a.certificate.certified {
+        return Ok(None);
+    }
+    // c'_ij = c_ij + α_i + β_j + const with, for the goal means m_g and
+    // start means m_s, α_i = |s'_i|² - |s_i|² + 2 s_i·m_g and
+    // β_j = |g'_j|² - |g_j|² + 2 m_s·g_j (expand both squares; s'_i·g'_j =
+    // (s_i - m_s)·(g_j - m_g)). So u_i + v_j <= c_ij with v_j = v'_j - β_j.
+    let n = starts.len() as f64;
+    let ms: [f64; 3] = std::array::from_fn(|k| starts.iter().map(|p| p[k]).sum::<f64>() / n);
+    let norm2 = |p: &[f64; 3]| p[0] * p[0] + p[1] * p[1] + p[2] * p[2];
+    let v: Vec<f64> = goals
+        .iter()
+        .zip(&g2)
+        .zip(&v2)
+        .map(|((g, gp), &vp)| {
+            let beta = norm2(gp) - norm2(g) + 2.0 * (ms[0] * g[0] + ms[1] * g[1] + ms[2] * g[2]);
+            vp - beta
+        })
+        .collect();
+    let mut tree = KdTree::new(goals);
+    let round = certify(starts, goals, &mut tree, &a.goal_of, &v, 1);
+    if !round.certified() {
+        return Ok(None);
+    }
+    a.cost = round.primal;
+    a.certificate.rounds += 1;
+    a.certificate.max_violation = round.max_violation;
+    a.certificate.lower_bound = round.lower_bound;
+    a.certificate.gap = round.gap();
+    Ok(Some(a))
+}
+
+/// Seeds of the coarse-level subsets (any fixed values).
+const COARSE_SEED_STARTS: u64 = 0x5EED_0001;
+const COARSE_SEED_GOALS: u64 = 0x5EED_0002;
+
+/// Initial column duals for a square problem from a coarse level
+/// ([`multiscale`]): solve `N / r` random starts against `N / r` random
+/// goals, then prolong the coarse row duals to every goal by the
+/// c-transform. Returns the duals and the number of coarse levels used.
+fn coarse_goal_duals(
+    starts: &[[f64; 3]],
+    goals: &[[f64; 3]],
+    config: &AssignmentConfig,
+) -> Result<(Vec<f64>, usize), AssignmentError> {
+    let n = starts.len();
+    let nc = n / config.multiscale_ratio.max(2);
+    let seed = n as u64;
+    let cs: Vec<[f64; 3]> = multiscale::subsample(n, nc, COARSE_SEED_STARTS ^ seed)
+        .into_iter()
+        .map(|i| starts[i])
+        .collect();
+    let cg: Vec<[f64; 3]> = multiscale::subsample(goals.len(), nc, COARSE_SEED_GOALS ^ seed)
+        .into_iter()
+        .map(|j| goals[j])
+        .collect();
+    let (coarse, v) = solve_checked(&cs, &cg, config)?;
+    // Row duals of the coarse optimum (tight on its matched pairs).
+    let u: Vec<f64> = coarse
+        .goal_of
+        .iter()
+        .enumerate()
+        .map(|(i, &j)| squared_distance(&cs[i], &cg[j]) - v[j])
+        .collect();
+    Ok((
+        multiscale::c_transform(&cs, &u, goals),
+        coarse.certificate.coarse_levels + 1,
+    ))
+}
+
+/// `max(shift - v_j, 0)` with `shift = max_j v_j` for square problems and 0
+/// otherwise: the non-negative goal prices of the dual certificate.
+fn prices_of(v: &[f64], square: bool) -> Vec<f64> {
+    let shift = if square {
+        v.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+    } else {
+        0.0
+    };
+    let shift = if shift.is_finite() { shift } else { 0.0 };
+    v.iter().map(|&vj| (shift - vj).max(0.0)).collect()
+}
+
+/// The `k` goals of smallest `|s - g_j|² + prices_j` (the tree's weights),
+/// as candidate edges `(j, |s - g_j|²)` in `buf`.
+fn priced_candidates(
+    tree: &KdTree,
+    s: &[f64; 3],
+    goals: &[[f64; 3]],
+    k: usize,
+    buf: &mut Vec<(u32, f64)>,
+) {
+    buf.clear();
+    tree.weighted_k_nearest_below(s, k, f64::INFINITY, buf);
+    for e in buf.iter_mut() {
+        e.1 = squared_distance(s, &goals[e.0 as usize]);
+    }
+}
+
+/// [`solve_assignment`] on validated input, without centring; also returns
+/// the final column duals `v`.
 fn solve_checked(
     starts: &[[f64; 3]],
     goals: &[[f64; 3]],
     config: &AssignmentConfig,
-) -> Result<Assignment, AssignmentError> {
+) -> Result<(Assignment, Vec<f64>), AssignmentError> {
     let (n, m) = (starts.len(), goals.len());
     let mut tree = KdTree::new(goals);
     if n == 0 {
-        return Ok(Assignment {
+        let certificate = Certificate {
+            certified: true,
+            rounds: 0,
+            pairs_added: 0,
+            candidate_pairs: 0,
+            max_violation: 0.0,
+            lower_bound: 0.0,
+            gap: 0.0,
+            solver: SolverKind::Dense,
+            searches: 0,
+            scanned_columns: 0,
+            coarse_levels: 0,
+        };
+        let a = Assignment {
             goal_of: Vec::new(),
             cost: 0.0,
-            certificate: Certificate {
-                certified: true,
-                rounds: 0,
-                pairs_added: 0,
-                candidate_pairs: 0,
-                max_violation: 0.0,
-                lower_bound: 0.0,
-                gap: 0.0,
-                solver: SolverKind::Dense,
-                searches: 0,
-                scanned_columns: 0,
-            },
-        });
+            certificate,
+        };
+        return Ok((a, vec![0.0; m]));
     }
     if n.saturating_mul(m) <= config.dense_max_pairs {
         let cost: Vec<f64> = starts
@@ -260,7 +407,7 @@ fn solve_checked(
             })?;
         let round = certify(starts, goals, &mut tree, &dense.row_to_col, &dense.v, 1);
         let gap = round.primal - round.lower_bound;
-        return Ok(Assignment {
+        let a = Assignment {
             goal_of: dense.row_to_col,
             cost: round.primal,
             certificate: Certificate {
@@ -274,10 +421,27 @@ fn solve_checked(
                 solver: SolverKind::Dense,
                 searches: 0,
                 scanned_columns: 0,
+                coarse_levels: 0,
             },
-        });
+        };
+        return Ok((a, dense.v));
     }
 
+    let square = m == n;
+    // Initial column duals: from a coarse level for large square problems
+    // (goals far from their robots' nearest ones, e.g. a formation change),
+    // zero otherwise.
+    let (initial_v, coarse_levels) = if square
+        && config.multiscale_ratio >= 2
+        && n >= config
+            .multiscale_min_robots
+            .max(2 * config.multiscale_ratio)
+    {
+        let (v, levels) = coarse_goal_duals(starts, goals, config)?;
+        (Some(v), levels)
+    } else {
+        (None, 0)
+    };
     let mut sap = SparseSap::new(n, m);
     let k0 = if is_axis_planar(starts, goals) {
         config.k_nearest_planar
@@ -287,46 +451,66 @@ fn solve_checked(
     .clamp(1, m);
     let mut k_row = vec![k0; n];
     let mut buf = Vec::new();
+    let goal_prices = match &initial_v {
+        Some(v) => {
+            sap.v.copy_from_slice(v);
+            prices_of(v, true)
+        }
+        None => vec![0.0; m],
+    };
+    // Candidates: the k goals of smallest reduced cost c_ij - v_j (the
+    // nearest goals when v = 0).
+    tree.set_weights(&goal_prices);
+    let mut row_dual = vec![0.0; n];
     for (i, s) in starts.iter().enumerate() {
-        buf.clear();
-        tree.k_nearest(s, k0, &mut buf);
+        priced_candidates(&tree, s, goals, k0, &mut buf);
+        row_dual[i] = buf
+            .iter()
+            .map(|&(j, c)| c - sap.v[j as usize])
+            .fold(f64::INFINITY, f64::min);
         sap.add_edges(i, &buf);
     }
-    // Reverse candidates: the nearest robots of each goal (when goals are not
-    // much more numerous than robots), so that no goal is left isolated.
+    // Reverse candidates: the robots of smallest reduced cost c_ij - u_i of
+    // each goal (when goals are not much more numerous than robots), so that
+    // no goal is left isolated.
     if config.k_reverse > 0 && m <= 4 * n {
-        let start_tree = KdTree::new(starts);
+        let mut start_tree = KdTree::new(starts);
+        let row_prices = if initial_v.is_some() {
+            prices_of(&row_dual, true)
+        } else {
+            vec![0.0; n]
+        };
+        start_tree.set_weights(&row_prices);
         let kr = config.k_reverse.min(n);
         for (j, g) in goals.iter().enumerate() {
-            buf.clear();
-            start_tree.k_nearest(g, kr, &mut buf);
+            priced_candidates(&start_tree, g, starts, kr, &mut buf);
             for &(i, c) in &buf {
                 sap.add_edges(i as usize, &[(j as u32, c)]);
             }
         }
     }
-    // Seed edges: a greedy nearest-free-goal matching, so that the candidate
-    // graph always has a perfect matching (no search gets stuck).
-    tree.set_weights(&vec![0.0; m]);
+    // Seed edges: a greedy matching of each robot to its free goal of
+    // smallest reduced cost, so that the candidate graph always has a
+    // perfect matching (no search gets stuck).
     for (i, s) in starts.iter().enumerate() {
         if let Some((j, _)) = tree.weighted_nearest(s) {
             sap.add_edges(i, &[(j as u32, squared_distance(s, &goals[j]))]);
             tree.set_weight(j, f64::INFINITY);
         }
     }
-    let square = m == n;
     sap.init_greedy();
     sap.augmenting_row_reduction(config.row_reduction_passes);
     let mut rounds = 0;
     let mut pairs_added = 0;
     loop {
-        // Safety net: widen the candidates of stuck searches.
+        // Safety net: widen the candidates of stuck searches (in reduced
+        // cost for the current duals).
         while let Err(stuck) = sap.augment_all() {
             let mut added = 0;
+            tree.set_weights(&prices_of(&sap.v, square));
             for &r in &stuck {
                 k_row[r] = (2 * k_row[r]).min(m);
-                buf.clear();
-                tree.k_nearest(&starts[r], k_row[r], &mut buf);
+                priced_candidates(&tree, &starts[r], goals, k_row[r], &mut buf);
                 added += sap.add_edges(r, &buf);
             }
             if added == 0 {
@@ -355,7 +539,7 @@ fn solve_checked(
         let gap = round.primal - round.lower_bound;
         let done = round.violators.is_empty() || rounds >= config.max_rounds;
         if done {
-            return Ok(Assignment {
+            let a = Assignment {
                 goal_of,
                 cost: round.primal,
                 certificate: Certificate {
@@ -369,8 +553,10 @@ fn solve_checked(
                     solver: SolverKind::Sparse,
                     searches: sap.searches,
                     scanned_columns: sap.scans,
+                    coarse_levels,
                 },
-            });
+            };
+            return Ok((a, sap.v));
         }
         let mut rows = Vec::with_capacity(round.violators.len());
         for (r, edges) in &round.violators {

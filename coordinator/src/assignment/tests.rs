@@ -244,3 +244,243 @@ fn collinear_matches_sorted_order_at_scale() {
         assert!(close(a.cost, sorted), "ours {} sorted {}", a.cost, sorted);
     }
 }
+
+/// Coarse-to-fine at small sizes, so that tests reach the coarse levels.
+fn multiscale_small() -> AssignmentConfig {
+    AssignmentConfig {
+        dense_max_pairs: 0,
+        align_square: false,
+        multiscale_ratio: 4,
+        multiscale_min_robots: 40,
+        ..AssignmentConfig::default()
+    }
+}
+
+/// Rotation by `angle` rad about `axis` (Rodrigues).
+fn rotation(axis: [f64; 3], angle: f64) -> [[f64; 3]; 3] {
+    let n = (axis[0] * axis[0] + axis[1] * axis[1] + axis[2] * axis[2]).sqrt();
+    let [x, y, z] = [axis[0] / n, axis[1] / n, axis[2] / n];
+    let (s, c) = angle.sin_cos();
+    let t = 1.0 - c;
+    [
+        [c + x * x * t, x * y * t - z * s, x * z * t + y * s],
+        [y * x * t + z * s, c + y * y * t, y * z * t - x * s],
+        [z * x * t - y * s, z * y * t + x * s, c + z * z * t],
+    ]
+}
+
+/// `R · diag(d) · Rᵀ`: symmetric positive definite for `d > 0`.
+fn stretch(r: &[[f64; 3]; 3], d: [f64; 3]) -> [[f64; 3]; 3] {
+    std::array::from_fn(|i| std::array::from_fn(|j| (0..3).map(|k| r[i][k] * d[k] * r[j][k]).sum()))
+}
+
+fn apply(a: &[[f64; 3]; 3], t: [f64; 3], p: &[[f64; 3]]) -> Vec<[f64; 3]> {
+    p.iter()
+        .map(|q| std::array::from_fn(|r| a[r][0] * q[0] + a[r][1] * q[1] + a[r][2] * q[2] + t[r]))
+        .collect()
+}
+
+/// Starts of the families: uniform in a 100 m cube or in 6 clusters.
+fn family_starts(n: usize, clustered: bool, rng: &mut ChaCha8Rng) -> Vec<[f64; 3]> {
+    let centres: Vec<[f64; 3]> = (0..6)
+        .map(|_| std::array::from_fn(|_| 100.0 * rng.gen::<f64>()))
+        .collect();
+    (0..n)
+        .map(|k| {
+            if clustered {
+                let c = centres[k % 6];
+                std::array::from_fn(|a| c[a] + 4.0 * (rng.gen::<f64>() - 0.5))
+            } else {
+                std::array::from_fn(|_| 100.0 * rng.gen::<f64>())
+            }
+        })
+        .collect()
+}
+
+/// A random permutation of `0..n` and `goals[perm[i]] = image[i]`.
+fn shuffled(image: Vec<[f64; 3]>, rng: &mut ChaCha8Rng) -> (Vec<[f64; 3]>, Vec<usize>) {
+    let n = image.len();
+    let mut perm: Vec<usize> = (0..n).collect();
+    for i in (1..n).rev() {
+        perm.swap(i, rng.gen_range(0..=i));
+    }
+    let mut goals = vec![[0.0; 3]; n];
+    for (i, p) in image.into_iter().enumerate() {
+        goals[perm[i]] = p;
+    }
+    (goals, perm)
+}
+
+#[test]
+fn formation_changes_with_a_known_optimum_are_solved_exactly() {
+    // Goals = A s + t with A symmetric positive definite (a stretch / shrink
+    // along rotated axes, or A = I: a translation): the map s ↦ A s + t is
+    // the gradient of the convex x ↦ xᵀAx/2 + t·x, hence cyclically
+    // monotone, so sending every robot to its own image is optimal
+    // (Brenier 1991; for points, Rockafellar's cyclical monotonicity). With
+    // points in general position the optimum is unique: we must return
+    // exactly that permutation.
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let r = rotation([0.3, -0.5, 0.8], 0.7);
+    for (n, clustered, a) in [
+        (3000usize, false, stretch(&r, [0.6, 1.1, 1.5])),
+        (3000, true, stretch(&r, [1.5, 0.7, 0.6])),
+        (2500, false, stretch(&r, [1.0, 1.0, 1.0])),
+    ] {
+        let s = family_starts(n, clustered, &mut rng);
+        let (g, perm) = shuffled(apply(&a, [30.0, 40.0, -5.0], &s), &mut rng);
+        // The default (Gaussian alignment, certified in the original
+        // coordinates) and, without alignment, the coarse-to-fine duals.
+        let coarse_to_fine = AssignmentConfig {
+            align_square: false,
+            multiscale_ratio: 8,
+            multiscale_min_robots: 1500,
+            ..AssignmentConfig::default()
+        };
+        for config in [AssignmentConfig::default(), coarse_to_fine] {
+            let sol = solve_assignment(&s, &g, &config).expect("valid");
+            assert_valid(&sol, &s, &g);
+            assert!(sol.certificate.certified, "{:?}", sol.certificate);
+            if config.align_square {
+                // Aligned, the goals are the starts: nothing to add.
+                assert_eq!(sol.certificate.pairs_added, 0, "{:?}", sol.certificate);
+            } else {
+                assert!(sol.certificate.coarse_levels >= 1, "{:?}", sol.certificate);
+            }
+            let wrong = (0..n).filter(|&i| sol.goal_of[i] != perm[i]).count();
+            assert_eq!(
+                wrong, 0,
+                "{wrong} robots off their image ({:?})",
+                sol.certificate
+            );
+            let known: f64 = (0..n).map(|i| squared_distance(&s[i], &g[perm[i]])).sum();
+            assert!(close(sol.cost, known), "{} vs {known}", sol.cost);
+        }
+    }
+}
+
+#[test]
+fn coarse_to_fine_matches_lsap_on_every_family() {
+    // Small instances of every family against the dense oracle `lsap`:
+    // through coarse levels (ratio 4 from N = 40), through the Gaussian
+    // alignment, and through both.
+    let mut rng = ChaCha8Rng::seed_from_u64(22);
+    let r = rotation([0.9, 0.2, -0.4], 0.7);
+    for clustered in [false, true] {
+        for kind in 0..5 {
+            let n = 150 + 60 * kind;
+            let s = family_starts(n, clustered, &mut rng);
+            let g = match kind {
+                0 => family_starts(n, false, &mut rng),
+                1 => family_starts(n, true, &mut rng),
+                2 => apply(&rotation([1.0, 0.0, 0.0], 0.0), [30.0, 40.0, 0.0], &s),
+                3 => apply(&r, [30.0, 40.0, 0.0], &s),
+                _ => apply(&stretch(&r, [0.6, 1.1, 1.5]), [30.0, 40.0, 0.0], &s),
+            };
+            // A little noise, so that the optimum is not the image map.
+            let g: Vec<[f64; 3]> = g
+                .into_iter()
+                .map(|p| std::array::from_fn(|k| p[k] + 2.0 * (rng.gen::<f64>() - 0.5)))
+                .collect();
+            let (g, _) = shuffled(g, &mut rng);
+            let l = lsap_cost(n, n, &cost_matrix(&s, &g));
+            let aligned = AssignmentConfig {
+                dense_max_pairs: 0,
+                ..AssignmentConfig::default()
+            };
+            let both = AssignmentConfig {
+                align_square: true,
+                ..multiscale_small()
+            };
+            for config in [multiscale_small(), aligned, both] {
+                let a = solve_assignment(&s, &g, &config).expect("valid");
+                assert_valid(&a, &s, &g);
+                assert!(a.certificate.certified, "{:?}", a.certificate);
+                assert_eq!(
+                    a.certificate.coarse_levels >= 1,
+                    config.multiscale_ratio >= 2
+                );
+                assert!(
+                    close(a.cost, l),
+                    "clustered {clustered} kind {kind} {config:?}: ours {} lsap {l}",
+                    a.cost
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn coarse_to_fine_collinear_matches_sorted_order() {
+    // 1-D: the sorted matching is optimal for convex costs; goals are the
+    // starts stretched by 1.5 and moved along the line, plus fresh points.
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    let n = 4000;
+    let s: Vec<[f64; 3]> = (0..n)
+        .map(|_| {
+            let t: f64 = rng.gen();
+            [t, 2.0 * t, 3.0 * t]
+        })
+        .collect();
+    let g: Vec<[f64; 3]> = s
+        .iter()
+        .enumerate()
+        .map(|(k, p)| {
+            let t = if k % 2 == 0 {
+                1.5 * p[0] + 0.3
+            } else {
+                rng.gen::<f64>()
+            };
+            [t, 2.0 * t, 3.0 * t]
+        })
+        .collect();
+    let (g, _) = shuffled(g, &mut rng);
+    let config = AssignmentConfig {
+        multiscale_ratio: 8,
+        ..AssignmentConfig::default()
+    };
+    let a = solve_assignment(&s, &g, &config).expect("valid");
+    assert!(a.certificate.certified && a.certificate.coarse_levels >= 1);
+    let mut sx = s.clone();
+    let mut gx = g.clone();
+    sx.sort_by(|p, q| p[0].total_cmp(&q[0]));
+    gx.sort_by(|p, q| p[0].total_cmp(&q[0]));
+    let sorted: f64 = sx
+        .iter()
+        .zip(&gx)
+        .map(|(p, q)| squared_distance(p, q))
+        .sum();
+    assert!(close(a.cost, sorted), "ours {} sorted {}", a.cost, sorted);
+}
+
+#[test]
+fn certificate_rejects_a_swapped_pair_of_a_formation_change() {
+    // The certified optimum of a stretched formation, then two robots'
+    // goals swapped: with the same duals the certificate must find the
+    // violation and a positive gap of at least the cost increase.
+    let mut rng = ChaCha8Rng::seed_from_u64(24);
+    let r = rotation([0.3, 0.5, 0.8], 0.5);
+    let n = 400;
+    let s = family_starts(n, false, &mut rng);
+    let (g, perm) = shuffled(apply(&stretch(&r, [0.6, 1.0, 1.5]), [5.0; 3], &s), &mut rng);
+    let c = cost_matrix(&s, &g);
+    let d = jonker_volgenant::solve_dense(n, n, &c).expect("valid");
+    assert_eq!(d.row_to_col, perm);
+    let mut tree = kd_tree::KdTree::new(&g);
+    let ok = dual_certificate::certify(&s, &g, &mut tree, &d.row_to_col, &d.v, 4);
+    assert!(ok.certified(), "the optimum must be certified: {ok:?}");
+    let mut bad = d.row_to_col.clone();
+    bad.swap(0, 1);
+    let increase = squared_distance(&s[0], &g[bad[0]]) + squared_distance(&s[1], &g[bad[1]])
+        - squared_distance(&s[0], &g[perm[0]])
+        - squared_distance(&s[1], &g[perm[1]]);
+    assert!(increase > 0.0);
+    let round = dual_certificate::certify(&s, &g, &mut tree, &bad, &d.v, 4);
+    assert!(!round.certified());
+    assert!(round.violators.iter().any(|(i, _)| *i == 0 || *i == 1));
+    assert!(
+        round.gap() >= increase * (1.0 - 1e-9),
+        "gap {} < {increase}",
+        round.gap()
+    );
+}
