@@ -12,7 +12,8 @@
 //! (write every instance there as `{family}-n{N}.f64`: `N` starts then `N`
 //! goals, `x y z` little-endian f64, for `docs/examples/capt_scipy.py` and
 //! `swarm bench capt-query --instances DIR`), `CAPT_DENSE_CHECK_MAX` (run
-//! the dense `lsap` oracle up to this `N`, default 5000; 0 disables).
+//! the dense `lsap` oracle up to this `N`, default 5000; 0 disables),
+//! `CAPT_WRITE_ONLY=1` (with `CAPT_INSTANCES_DIR`: write, do not solve).
 //!
 //! Memory: the peak resident set (`VmHWM` of `/proc/self/status`) is reset
 //! before each solve (`/proc/self/clear_refs`, Linux) and read after it.
@@ -144,6 +145,18 @@ fn vm_hwm_kib() -> Option<u64> {
     line.split_whitespace().nth(1)?.parse().ok()
 }
 
+/// CPU time of this process (user + system), s, from `/proc/self/stat`
+/// (fields 14 and 15, in clock ticks of 1/100 s on Linux): unlike wall
+/// time, it does not grow when other processes share the cores.
+fn cpu_s() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // The command name (field 2) is parenthesised and may hold spaces.
+    let rest = &s[s.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
+}
+
 fn reset_hwm() {
     // "5" resets the peak RSS to the current RSS (Linux >= 4.0).
     let _ = std::fs::write("/proc/self/clear_refs", "5");
@@ -171,6 +184,7 @@ fn main() {
         .ok()
         .map(|s| s.split(',').map(|x| x.trim().to_string()).collect());
     let dir = std::env::var("CAPT_INSTANCES_DIR").ok();
+    let write_only = std::env::var("CAPT_WRITE_ONLY").is_ok_and(|v| v != "0");
     let dense_max: usize = std::env::var("CAPT_DENSE_CHECK_MAX")
         .ok()
         .and_then(|v| v.parse().ok())
@@ -186,8 +200,8 @@ fn main() {
     {
         config.assignment.multiscale_ratio = r;
     }
-    println!("| family | N | capt::solve (s) | of which assignment (s) | peak RSS (MiB) | certified | coarse levels | rounds | pairs added | searches / scanned columns | cost (m²) | lsap cost, rel. diff |");
-    println!("|---|---:|---:|---:|---:|:---:|---:|---:|---:|---:|---:|---:|");
+    println!("| family | N | capt::solve, wall (s) | CPU (s) | assignment alone, 2nd run, wall (s) | peak RSS (MiB) | certified | coarse levels | rounds | pairs added | searches / scanned columns | cost (m²) | lsap cost, rel. diff |");
+    println!("|---|---:|---:|---:|---:|---:|:---:|---:|---:|---:|---:|---:|---:|");
     for &n in &sizes {
         for family in FAMILIES {
             if only
@@ -199,16 +213,24 @@ fn main() {
             let (s, g) = instance(family, n);
             if let Some(d) = &dir {
                 write_instance(d, family, &s, &g);
+                if write_only {
+                    continue;
+                }
             }
             reset_hwm();
+            let c0 = cpu_s();
             let t0 = Instant::now();
             let sol = capt::solve_with(&s, &g, 0.001, Some(1.0), &config);
             let total = t0.elapsed().as_secs_f64();
+            let cpu = match (c0, cpu_s()) {
+                (Some(a), Some(b)) => format!("{:.2}", b - a),
+                _ => "-".into(),
+            };
             let hwm = vm_hwm_kib().map_or("-".into(), |k| format!("{:.0}", k as f64 / 1024.0));
             let sol = match sol {
                 Ok(x) => x,
                 Err(e) => {
-                    println!("| {family} | {n} | error: {e} | | | | | | | | | |");
+                    println!("| {family} | {n} | error: {e} | | | | | | | | | | |");
                     continue;
                 }
             };
@@ -229,7 +251,7 @@ fn main() {
             };
             let c = &sol.certificate;
             println!(
-                "| {family} | {n} | {total:.2} | {assign:.2} | {hwm} | {} | {} | {} | {} | {} / {} | {:.6e} | {dense} |",
+                "| {family} | {n} | {total:.2} | {cpu} | {assign:.2} | {hwm} | {} | {} | {} | {} | {} / {} | {:.6e} | {dense} |",
                 if c.certified { "yes" } else { "NO" },
                 c.coarse_levels,
                 c.rounds,

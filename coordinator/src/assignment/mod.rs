@@ -79,6 +79,11 @@ pub struct AssignmentConfig {
     /// Smallest `N` solved through a coarse level (smaller square problems
     /// start from zero duals).
     pub multiscale_min_robots: usize,
+    /// Fraction of the robots: a square solve from zero duals whose first
+    /// certificate round finds more robots than this with a better goal
+    /// restarts from coarse-level duals. 0: always start from the coarse
+    /// level.
+    pub multiscale_trigger: f64,
 }
 
 impl Default for AssignmentConfig {
@@ -95,6 +100,7 @@ impl Default for AssignmentConfig {
             align_square: true,
             multiscale_ratio: 0,
             multiscale_min_robots: 1500,
+            multiscale_trigger: 0.1,
         }
     }
 }
@@ -427,20 +433,49 @@ fn solve_checked(
         return Ok((a, dense.v));
     }
 
-    let square = m == n;
-    // Initial column duals: from a coarse level for large square problems
-    // (goals far from their robots' nearest ones, e.g. a formation change),
-    // zero otherwise.
-    let (initial_v, coarse_levels) = if square
+    // Initial column duals: zero, or from a coarse level for large square
+    // problems, either at once (trigger 0) or when the first certificate
+    // round of the zero-dual solve finds too many robots with better goals
+    // (a robot's optimal goal is not among its nearest: long-range
+    // transport).
+    let multiscale = m == n
         && config.multiscale_ratio >= 2
         && n >= config
             .multiscale_min_robots
-            .max(2 * config.multiscale_ratio)
-    {
-        let (v, levels) = coarse_goal_duals(starts, goals, config)?;
-        (Some(v), levels)
+            .max(2 * config.multiscale_ratio);
+    let mut probe = multiscale && config.multiscale_trigger > 0.0;
+    let mut initial = if multiscale && !probe {
+        Some(coarse_goal_duals(starts, goals, config)?)
     } else {
-        (None, 0)
+        None
+    };
+    loop {
+        if let Some(done) = solve_sparse(starts, goals, config, tree, initial.take(), probe)? {
+            return Ok(done);
+        }
+        initial = Some(coarse_goal_duals(starts, goals, config)?);
+        probe = false;
+        tree = KdTree::new(goals);
+    }
+}
+
+/// The sparse solve of [`solve_checked`] from `initial` column duals (and
+/// the number of coarse levels behind them), or zero duals. With `probe`,
+/// returns `None` (give up) when the first certificate round finds more
+/// than `multiscale_trigger · N` robots with a better goal.
+fn solve_sparse(
+    starts: &[[f64; 3]],
+    goals: &[[f64; 3]],
+    config: &AssignmentConfig,
+    mut tree: KdTree,
+    initial: Option<(Vec<f64>, usize)>,
+    probe: bool,
+) -> Result<Option<(Assignment, Vec<f64>)>, AssignmentError> {
+    let (n, m) = (starts.len(), goals.len());
+    let square = m == n;
+    let (initial_v, coarse_levels) = match initial {
+        Some((v, levels)) => (Some(v), levels),
+        None => (None, 0),
     };
     let mut sap = SparseSap::new(n, m);
     let k0 = if is_axis_planar(starts, goals) {
@@ -537,6 +572,12 @@ fn solve_checked(
             config.max_added_per_row.max(1),
         );
         let gap = round.primal - round.lower_bound;
+        if probe
+            && rounds == 1
+            && round.violators.len() as f64 > config.multiscale_trigger * n as f64
+        {
+            return Ok(None);
+        }
         let done = round.violators.is_empty() || rounds >= config.max_rounds;
         if done {
             let a = Assignment {
@@ -556,7 +597,7 @@ fn solve_checked(
                     coarse_levels,
                 },
             };
-            return Ok((a, sap.v));
+            return Ok(Some((a, sap.v)));
         }
         let mut rows = Vec::with_capacity(round.violators.len());
         for (r, edges) in &round.violators {

@@ -252,6 +252,7 @@ fn multiscale_small() -> AssignmentConfig {
         align_square: false,
         multiscale_ratio: 4,
         multiscale_min_robots: 40,
+        multiscale_trigger: 0.0,
         ..AssignmentConfig::default()
     }
 }
@@ -335,6 +336,7 @@ fn formation_changes_with_a_known_optimum_are_solved_exactly() {
             align_square: false,
             multiscale_ratio: 8,
             multiscale_min_robots: 1500,
+            multiscale_trigger: 0.0,
             ..AssignmentConfig::default()
         };
         for config in [AssignmentConfig::default(), coarse_to_fine] {
@@ -386,6 +388,7 @@ fn coarse_to_fine_matches_lsap_on_every_family() {
             let l = lsap_cost(n, n, &cost_matrix(&s, &g));
             let aligned = AssignmentConfig {
                 dense_max_pairs: 0,
+                multiscale_ratio: 0,
                 ..AssignmentConfig::default()
             };
             let both = AssignmentConfig {
@@ -437,6 +440,7 @@ fn coarse_to_fine_collinear_matches_sorted_order() {
     let (g, _) = shuffled(g, &mut rng);
     let config = AssignmentConfig {
         multiscale_ratio: 8,
+        multiscale_trigger: 0.0,
         ..AssignmentConfig::default()
     };
     let a = solve_assignment(&s, &g, &config).expect("valid");
@@ -482,5 +486,41 @@ fn certificate_rejects_a_swapped_pair_of_a_formation_change() {
         round.gap() >= increase * (1.0 - 1e-9),
         "gap {} < {increase}",
         round.gap()
+    );
+}
+
+#[test]
+fn long_range_transport_switches_to_coarse_duals() {
+    // Starts and goals in different clusters: many robots' optimal goals
+    // are far from their nearest ones, so the first zero-dual round has
+    // many violators and the solve restarts from a coarse level; a
+    // translated copy (aligned: goals = starts) does not.
+    let mut rng = ChaCha8Rng::seed_from_u64(25);
+    let config = AssignmentConfig {
+        multiscale_ratio: 4,
+        multiscale_min_robots: 1500,
+        multiscale_trigger: 0.02,
+        ..AssignmentConfig::default()
+    };
+    let n = 2000;
+    let s = family_starts(n, true, &mut rng);
+    let g = family_starts(n, true, &mut rng);
+    let a = solve_assignment(&s, &g, &config).expect("valid");
+    assert!(
+        a.certificate.certified && a.certificate.coarse_levels >= 1,
+        "{:?}",
+        a.certificate
+    );
+    let l = lsap_cost(n, n, &cost_matrix(&s, &g));
+    assert!(close(a.cost, l), "ours {} lsap {l}", a.cost);
+    let (g, _) = shuffled(
+        apply(&rotation([1.0, 0.0, 0.0], 0.0), [9.0, 0.0, 0.0], &s),
+        &mut rng,
+    );
+    let a = solve_assignment(&s, &g, &config).expect("valid");
+    assert!(
+        a.certificate.certified && a.certificate.coarse_levels == 0,
+        "{:?}",
+        a.certificate
     );
 }
