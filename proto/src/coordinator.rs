@@ -35,7 +35,8 @@ pub struct CaptReply {
     #[serde(default)]
     pub solve_time_s: f64,
     /// Beyond the contract: the two robots (indices into `starts`) whose
-    /// distance is `min_separation_m`; absent below two robots.
+    /// distance is `min_separation_m`, given when that is below `2R` (the
+    /// plan is unsafe); absent otherwise.
     #[serde(default)]
     pub closest_pair: Option<[usize; 2]>,
 }
