@@ -202,6 +202,7 @@ fn telemetry() -> Telemetry {
         p_var: [0.0; 3],
         p_ref: None,
         mode: "hover".into(),
+        commands_dropped: 0,
     }
 }
 
