@@ -103,6 +103,21 @@ enum Cmd {
     /// Plan a minimum-snap trajectory through waypoints and print it as JSON
     /// (optionally plotting position, velocity and thrust into a PNG).
     Plan(plan::PlanArgs),
+    /// One side of the bare ping-pong of `swarm bench lockstep`, run as its
+    /// own process like the plant and an agent (spawned by the benchmark).
+    #[command(hide = true)]
+    BenchPingPong {
+        #[command(flatten)]
+        net: NetArgs,
+        #[arg(long, value_enum)]
+        role: bench::PingPongRole,
+        /// Measured round trips (after 100 of warm-up).
+        #[arg(long, default_value_t = 2000)]
+        count: usize,
+        /// Payload size, bytes (about a sensor frame).
+        #[arg(long, default_value_t = 200)]
+        payload_bytes: usize,
+    },
     /// Run a scenario file (a path, or a name in deploy/scenarios/).
     Up {
         #[arg(long)]
@@ -165,6 +180,14 @@ enum BenchCmd {
         /// Control (lockstep) rate, Hz.
         #[arg(long, default_value_t = 200.0)]
         control_hz: f64,
+        /// Repetitions per size (lockstep run and bare ping-pong each);
+        /// medians and min/max are reported.
+        #[arg(long, default_value_t = 3)]
+        repeat: usize,
+        /// Print one JSON object per swarm size, one a line, on stdout (the
+        /// table goes to stderr).
+        #[arg(long)]
+        json: bool,
         #[arg(long, default_value = "runs")]
         out: PathBuf,
     },
@@ -384,18 +407,38 @@ fn main() {
                         agents,
                         duration,
                         control_hz,
+                        repeat,
+                        json,
                         out,
                     },
             } => {
-                let table = bench::lockstep(bench::LockstepBench {
+                let rows = bench::lockstep(bench::LockstepBench {
                     net,
                     agents,
                     duration_s: duration,
                     control_hz,
+                    repeat,
                     out_root: out,
                 })
                 .await?;
-                println!("{table}");
+                let table = bench::lockstep_table(&rows);
+                if json {
+                    eprintln!("{table}");
+                    for r in &rows {
+                        println!("{}", serde_json::to_string(r)?);
+                    }
+                } else {
+                    println!("{table}");
+                }
+                Ok(true)
+            }
+            Cmd::BenchPingPong {
+                net,
+                role,
+                count,
+                payload_bytes,
+            } => {
+                bench::ping_pong_process(&net, role, count, payload_bytes).await?;
                 Ok(true)
             }
             Cmd::Up {
