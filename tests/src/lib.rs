@@ -412,6 +412,72 @@ pub mod formation {
         None
     }
 
+    /// A `formation` step of a scenario file, as the file commands it.
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    pub struct CommandedFormation {
+        pub at_s: f64,
+        pub formation: Formation,
+        /// End of the centre's straight path (`path_to_m`), m.
+        pub path_to_m: Option<[f64; 3]>,
+        pub speed_m_s: f64,
+    }
+
+    /// The `formation` steps of a scenario, in time order, read from the
+    /// file's own numbers (shape, centre, scale, yaw, aspect, corner).
+    pub fn commanded(sc: &crate::commanded::Scenario) -> Vec<CommandedFormation> {
+        use swarm_core::scenario::{FormationShapeName as N, MissionAction};
+        let mut v: Vec<CommandedFormation> = sc
+            .mission
+            .iter()
+            .filter_map(|s| match &s.action {
+                MissionAction::Formation {
+                    shape,
+                    scale_m,
+                    center_m,
+                    yaw_rad,
+                    aspect,
+                    corner,
+                    path_to_m,
+                    speed_m_s,
+                    ..
+                } => {
+                    let shape = match shape {
+                        N::Circle => Shape::Circle,
+                        N::Ellipse => Shape::Ellipse { aspect: *aspect },
+                        N::Line => Shape::Line,
+                        N::Square => Shape::Square,
+                        N::Hexagon => Shape::Hexagon,
+                        N::Sphere => Shape::Sphere,
+                        N::RoundedRectangle => Shape::RoundedRectangle {
+                            aspect: *aspect,
+                            corner: *corner,
+                        },
+                    };
+                    Some(CommandedFormation {
+                        at_s: s.at_s,
+                        formation: Formation::new(
+                            shape,
+                            Vector3::from(*center_m),
+                            *scale_m,
+                            *yaw_rad,
+                        ),
+                        path_to_m: *path_to_m,
+                        speed_m_s: *speed_m_s,
+                    })
+                }
+                _ => None,
+            })
+            .collect();
+        v.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+        v
+    }
+
+    /// Mean position of the robots of one snapshot, m.
+    pub fn centroid(rows: &[&Row]) -> Vector3<f64> {
+        let s: Vector3<f64> = rows.iter().map(|r| Vector3::from(r.p)).sum();
+        s / rows.len().max(1) as f64
+    }
+
     /// Smallest distance between any two robots over all snapshots, m.
     pub fn min_pair_distance(tel: &Telemetry) -> f64 {
         let mut d = f64::INFINITY;
@@ -427,5 +493,554 @@ pub mod formation {
             }
         }
         d
+    }
+}
+
+impl Row {
+    /// A telemetry row with only time, id, mode and true position (synthetic telemetry).
+    pub fn synthetic(t: f64, id: u32, mode: &str, p: [f64; 3]) -> Row {
+        Row {
+            t,
+            id,
+            mode: mode.to_string(),
+            p,
+            est: None,
+            reference: None,
+            sigma: None,
+            rpy: None,
+        }
+    }
+}
+
+impl Telemetry {
+    /// Rows of agent `id` with `t0 <= t < t1` (and in `mode` if given), in time order.
+    pub fn window(&self, id: u32, (t0, t1): (f64, f64), mode: Option<&str>) -> Vec<&Row> {
+        let mut v: Vec<&Row> = self
+            .rows
+            .iter()
+            .filter(|r| r.id == id && r.t >= t0 && r.t < t1)
+            .filter(|r| mode.is_none_or(|m| r.mode == m))
+            .collect();
+        v.sort_by(|a, b| a.t.total_cmp(&b.t));
+        v
+    }
+}
+
+/// The flown path (true positions of the telemetry) against the path the
+/// scenario file commands, computed here from the scenario's own numbers
+/// (loaded with `swarm_core::scenario`), never from the reference the agent
+/// reports: one check per kind of commanded path.
+///
+/// Every check returns its figures and a `within(...)` verdict that names
+/// what failed, so that the e2e tests and the unit tests below use the same
+/// rule.
+pub mod commanded {
+    use super::Row;
+    use anyhow::{anyhow, Result};
+    use std::f64::consts::TAU;
+    use std::path::Path;
+    pub use swarm_core::scenario::{MissionAction, MissionStep, Scenario};
+
+    /// Load a scenario file the way the launcher does.
+    pub fn load(path: &Path) -> Result<Scenario> {
+        Scenario::load(path).map_err(|e| anyhow!("{e}"))
+    }
+
+    /// Initial position of vehicle `id`, m.
+    pub fn start(sc: &Scenario, id: u32) -> Result<[f64; 3]> {
+        sc.vehicle(id)
+            .map(|v| v.p)
+            .ok_or_else(|| anyhow!("scenario {} has no vehicle {id}", sc.name))
+    }
+
+    /// A position of a mission step: absolute, or an offset from the start.
+    pub fn resolve(start: [f64; 3], p: [f64; 3], relative: bool) -> [f64; 3] {
+        if relative {
+            [start[0] + p[0], start[1] + p[1], start[2] + p[2]]
+        } else {
+            p
+        }
+    }
+
+    /// The mission steps addressed to agent `id`, in time order.
+    pub fn steps(sc: &Scenario, id: u32) -> Vec<&MissionStep> {
+        let mut v: Vec<&MissionStep> = sc
+            .mission
+            .iter()
+            .filter(|s| s.agents.includes(id))
+            .collect();
+        v.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+        v
+    }
+
+    /// The first step for agent `id` whose action passes `which`.
+    pub fn step(
+        sc: &Scenario,
+        id: u32,
+        which: impl Fn(&MissionAction) -> bool,
+    ) -> Result<&MissionStep> {
+        steps(sc, id)
+            .into_iter()
+            .find(|s| which(&s.action))
+            .ok_or_else(|| anyhow!("scenario {}: no such step for agent {id}", sc.name))
+    }
+
+    /// The point agent `id` is commanded to rest at once every step before
+    /// `t` has finished: the start, raised by each `takeoff`'s `height_m`,
+    /// moved by each `go_to`, or the last waypoint of a `fly_waypoints`.
+    /// `None` if the last step before `t` does not end at rest at a point
+    /// known from the file (a circle, a figure eight, a roll pass, ...).
+    pub fn rest_point(sc: &Scenario, id: u32, t: f64) -> Result<Option<[f64; 3]>> {
+        let s0 = start(sc, id)?;
+        let mut p = Some(s0);
+        for s in steps(sc, id).into_iter().filter(|s| s.at_s < t) {
+            p = match &s.action {
+                MissionAction::Takeoff { height_m, .. } => p.map(|q| [q[0], q[1], q[2] + height_m]),
+                MissionAction::GoTo { p: g, relative, .. } => Some(resolve(s0, *g, *relative)),
+                MissionAction::Hover => p,
+                MissionAction::FlyWaypoints {
+                    waypoints,
+                    relative,
+                    ..
+                } => waypoints.last().map(|w| resolve(s0, w.p_m, *relative)),
+                _ => None,
+            };
+        }
+        Ok(p)
+    }
+
+    fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
+        (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt()
+    }
+
+    /// Distance from `q` to the segment `a`–`b`, and the parameter in [0, 1] of the nearest point.
+    pub fn to_segment(q: [f64; 3], a: [f64; 3], b: [f64; 3]) -> (f64, f64) {
+        let d: Vec<f64> = (0..3).map(|k| b[k] - a[k]).collect();
+        let dd: f64 = d.iter().map(|x| x * x).sum();
+        let s = if dd > 0.0 {
+            ((0..3).map(|k| (q[k] - a[k]) * d[k]).sum::<f64>() / dd).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let p = [a[0] + s * d[0], a[1] + s * d[1], a[2] + s * d[2]];
+        (dist(q, p), s)
+    }
+
+    fn rms(v: &[f64]) -> f64 {
+        (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt()
+    }
+
+    /// Hovering at (or resting on) a commanded point.
+    #[derive(Debug, Clone, Copy)]
+    pub struct PointCheck {
+        pub n: usize,
+        pub rms_m: f64,
+        pub max_m: f64,
+    }
+
+    pub fn point(rows: &[&Row], p: [f64; 3]) -> PointCheck {
+        let d: Vec<f64> = rows.iter().map(|r| dist(r.p, p)).collect();
+        PointCheck {
+            n: d.len(),
+            rms_m: rms(&d),
+            max_m: d.iter().cloned().fold(0.0, f64::max),
+        }
+    }
+
+    impl PointCheck {
+        /// RMS distance to the point at most `tol_m`, over at least `min_rows` rows.
+        pub fn within(&self, tol_m: f64, min_rows: usize) -> Result<(), String> {
+            if self.n < min_rows {
+                return Err(format!("{} rows, need {min_rows}", self.n));
+            }
+            if !(self.rms_m <= tol_m) {
+                return Err(format!(
+                    "RMS distance to the commanded point {:.4} m > {tol_m} m",
+                    self.rms_m
+                ));
+            }
+            Ok(())
+        }
+    }
+
+    /// A horizontal circle of centre `c` and radius `r`: radial error
+    /// (horizontal distance to `c` minus `r`), height error (z − c.z) and
+    /// the angle swept about `c`, beside the angle the commanded angular
+    /// speed 2π / period sweeps over the same time (the rows must lie in
+    /// the cruise part, after the ramp).
+    #[derive(Debug, Clone, Copy)]
+    pub struct CircleCheck {
+        pub n: usize,
+        pub radial_rms_m: f64,
+        pub radial_max_m: f64,
+        pub height_rms_m: f64,
+        pub swept_rad: f64,
+        pub commanded_swept_rad: f64,
+    }
+
+    pub fn circle(rows: &[&Row], c: [f64; 3], r: f64, period_s: f64) -> CircleCheck {
+        let radial: Vec<f64> = rows
+            .iter()
+            .map(|q| (q.p[0] - c[0]).hypot(q.p[1] - c[1]) - r)
+            .collect();
+        let height: Vec<f64> = rows.iter().map(|q| q.p[2] - c[2]).collect();
+        let mut swept = 0.0;
+        for w in rows.windows(2) {
+            let a0 = (w[0].p[1] - c[1]).atan2(w[0].p[0] - c[0]);
+            let a1 = (w[1].p[1] - c[1]).atan2(w[1].p[0] - c[0]);
+            // unwrap to (−π, π]
+            let mut d = a1 - a0;
+            while d > std::f64::consts::PI {
+                d -= TAU;
+            }
+            while d <= -std::f64::consts::PI {
+                d += TAU;
+            }
+            swept += d;
+        }
+        let span = match (rows.first(), rows.last()) {
+            (Some(a), Some(b)) => b.t - a.t,
+            _ => 0.0,
+        };
+        CircleCheck {
+            n: rows.len(),
+            radial_rms_m: rms(&radial),
+            radial_max_m: radial.iter().map(|x| x.abs()).fold(0.0, f64::max),
+            height_rms_m: rms(&height),
+            swept_rad: swept,
+            commanded_swept_rad: TAU * span / period_s,
+        }
+    }
+
+    impl CircleCheck {
+        /// Radial and height RMS each at most `tol_m`; the angle swept
+        /// within `2 tol_m / r` of the commanded one (a position error of
+        /// `tol_m` at either end of the window); at least `min_rows` rows.
+        pub fn within(&self, tol_m: f64, r: f64, min_rows: usize) -> Result<(), String> {
+            if self.n < min_rows {
+                return Err(format!("{} rows, need {min_rows}", self.n));
+            }
+            if !(self.radial_rms_m <= tol_m) {
+                return Err(format!("radial RMS {:.4} m > {tol_m} m", self.radial_rms_m));
+            }
+            if !(self.height_rms_m <= tol_m) {
+                return Err(format!("height RMS {:.4} m > {tol_m} m", self.height_rms_m));
+            }
+            let phase_tol = 2.0 * tol_m / r;
+            if !((self.swept_rad - self.commanded_swept_rad).abs() <= phase_tol) {
+                return Err(format!(
+                    "swept {:.3} rad about the centre, commanded {:.3} rad (± {phase_tol:.3})",
+                    self.swept_rad, self.commanded_swept_rad
+                ));
+            }
+            Ok(())
+        }
+    }
+
+    /// The commanded figure eight as a closed polyline: `c + (a sin θ, b
+    /// sin 2θ, 0)` for θ over one period (the Lissajous 1:2 of half widths
+    /// `size_m = [a, b]` about the centre, as documented for the action).
+    fn eight_curve(c: [f64; 3], size: [f64; 2], samples: usize) -> Vec<[f64; 3]> {
+        (0..=samples)
+            .map(|k| {
+                let th = TAU * k as f64 / samples as f64;
+                [
+                    c[0] + size[0] * th.sin(),
+                    c[1] + size[1] * (2.0 * th).sin(),
+                    c[2],
+                ]
+            })
+            .collect()
+    }
+
+    /// A figure eight, phase-free: each row's distance to the nearest point
+    /// of the commanded curve, and how much of the curve the flight covered
+    /// (fraction of `COVERAGE_BINS` equal arcs of θ that hold a row's
+    /// nearest point).
+    #[derive(Debug, Clone, Copy)]
+    pub struct EightCheck {
+        pub n: usize,
+        pub rms_m: f64,
+        pub max_m: f64,
+        pub coverage: f64,
+    }
+
+    /// Arcs of the curve for [`EightCheck::coverage`].
+    pub const COVERAGE_BINS: usize = 24;
+
+    pub fn figure_eight(rows: &[&Row], c: [f64; 3], size: [f64; 2]) -> EightCheck {
+        const SAMPLES: usize = 2400;
+        let curve = eight_curve(c, size, SAMPLES);
+        let mut d = Vec::with_capacity(rows.len());
+        let mut bins = [false; COVERAGE_BINS];
+        for r in rows {
+            let (mut best, mut at) = (f64::INFINITY, 0.0);
+            for (k, w) in curve.windows(2).enumerate() {
+                let (dk, s) = to_segment(r.p, w[0], w[1]);
+                if dk < best {
+                    best = dk;
+                    at = (k as f64 + s) / SAMPLES as f64;
+                }
+            }
+            d.push(best);
+            bins[((at * COVERAGE_BINS as f64) as usize).min(COVERAGE_BINS - 1)] = true;
+        }
+        EightCheck {
+            n: d.len(),
+            rms_m: rms(&d),
+            max_m: d.iter().cloned().fold(0.0, f64::max),
+            coverage: bins.iter().filter(|b| **b).count() as f64 / COVERAGE_BINS as f64,
+        }
+    }
+
+    impl EightCheck {
+        /// RMS distance to the curve at most `tol_m`, the whole curve
+        /// covered, at least `min_rows` rows.
+        pub fn within(&self, tol_m: f64, min_rows: usize) -> Result<(), String> {
+            if self.n < min_rows {
+                return Err(format!("{} rows, need {min_rows}", self.n));
+            }
+            if !(self.rms_m <= tol_m) {
+                return Err(format!(
+                    "RMS distance to the commanded figure eight {:.4} m > {tol_m} m",
+                    self.rms_m
+                ));
+            }
+            if self.coverage < 1.0 {
+                return Err(format!(
+                    "only {:.0} % of the commanded figure eight flown",
+                    self.coverage * 100.0
+                ));
+            }
+            Ok(())
+        }
+    }
+
+    /// Closest approach of the flown path to `p` among rows with `t >=
+    /// after`: distance (to the polyline joining consecutive rows, so that
+    /// the telemetry's sampling does not count as error) and its time.
+    pub fn closest_approach(rows: &[&Row], p: [f64; 3], after: f64) -> Option<(f64, f64)> {
+        let rows: Vec<&&Row> = rows.iter().filter(|r| r.t >= after).collect();
+        if rows.len() == 1 {
+            return Some((dist(rows[0].p, p), rows[0].t));
+        }
+        rows.windows(2)
+            .map(|w| {
+                let (d, s) = to_segment(p, w[0].p, w[1].p);
+                (d, w[0].t + s * (w[1].t - w[0].t))
+            })
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+    }
+
+    /// Waypoints passed in order: for each, the closest approach after the
+    /// previous one was passed (distance m, time s).
+    pub fn waypoints(rows: &[&Row], wps: &[[f64; 3]], after: f64) -> Vec<Option<(f64, f64)>> {
+        let mut t = after;
+        wps.iter()
+            .map(|w| {
+                let c = closest_approach(rows, *w, t);
+                if let Some((_, tc)) = c {
+                    t = tc;
+                }
+                c
+            })
+            .collect()
+    }
+
+    /// Every waypoint passed within `tol_m`, in order.
+    pub fn waypoints_within(passes: &[Option<(f64, f64)>], tol_m: f64) -> Result<(), String> {
+        for (k, p) in passes.iter().enumerate() {
+            match p {
+                None => return Err(format!("waypoint {k}: no rows left to pass it")),
+                Some((d, t)) if !(*d <= tol_m) => {
+                    return Err(format!(
+                        "waypoint {k}: closest approach {d:.4} m at {t:.2} s > {tol_m} m"
+                    ))
+                }
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+
+    #[cfg(test)]
+    mod tests {
+        use super::*;
+
+        /// Synthetic telemetry at 50 Hz along `f(t)`.
+        fn track(t0: f64, t1: f64, f: impl Fn(f64) -> [f64; 3]) -> Vec<Row> {
+            let n = ((t1 - t0) * 50.0).round() as usize;
+            (0..=n)
+                .map(|k| {
+                    let t = t0 + k as f64 / 50.0;
+                    Row::synthetic(t, 0, "track", f(t))
+                })
+                .collect()
+        }
+
+        fn refs(v: &[Row]) -> Vec<&Row> {
+            v.iter().collect()
+        }
+
+        /// A circle flown at centre `c`, radius `r`, angular speed 2π/T.
+        fn flown_circle(c: [f64; 3], r: f64, period: f64) -> Vec<Row> {
+            track(7.0, 13.0, |t| {
+                let a = TAU * t / period;
+                [c[0] + r * a.cos(), c[1] + r * a.sin(), c[2]]
+            })
+        }
+
+        const C: [f64; 3] = [0.0, 0.0, 1.0];
+
+        #[test]
+        fn circle_check_passes_the_commanded_circle_and_fails_wrong_ones() {
+            let ok = flown_circle(C, 1.0, 4.0);
+            let c = circle(&refs(&ok), C, 1.0, 4.0);
+            assert!(c.radial_rms_m < 1e-12 && c.height_rms_m < 1e-12, "{c:?}");
+            assert!((c.swept_rad - 3.0 * std::f64::consts::PI).abs() < 1e-9, "{c:?}");
+            c.within(0.01, 1.0, 200).unwrap();
+            // wrong radius: 1.02 m instead of 1 m
+            let wrong_r = flown_circle(C, 1.02, 4.0);
+            let e = circle(&refs(&wrong_r), C, 1.0, 4.0).within(0.01, 1.0, 200);
+            assert!(e.as_ref().is_err_and(|m| m.contains("radial")), "{e:?}");
+            // wrong centre: 3 cm off in x (radial RMS ≈ 3 cm / √2)
+            let wrong_c = flown_circle([0.03, 0.0, 1.0], 1.0, 4.0);
+            let c2 = circle(&refs(&wrong_c), C, 1.0, 4.0);
+            assert!((c2.radial_rms_m - 0.03 / 2f64.sqrt()).abs() < 1e-3, "{c2:?}");
+            assert!(c2.within(0.01, 1.0, 200).is_err());
+            // wrong height: 2 cm low
+            let low = flown_circle([0.0, 0.0, 0.98], 1.0, 4.0);
+            let e = circle(&refs(&low), C, 1.0, 4.0).within(0.01, 1.0, 200);
+            assert!(e.as_ref().is_err_and(|m| m.contains("height")), "{e:?}");
+            // right circle, wrong speed (period 4.4 s instead of 4 s)
+            let slow = flown_circle(C, 1.0, 4.4);
+            let e = circle(&refs(&slow), C, 1.0, 4.0).within(0.01, 1.0, 200);
+            assert!(e.as_ref().is_err_and(|m| m.contains("swept")), "{e:?}");
+            // hovering at the circle's start point: no radial error, but no circle
+            let parked = track(7.0, 13.0, |_| [1.0, 0.0, 1.0]);
+            let e = circle(&refs(&parked), C, 1.0, 4.0).within(0.01, 1.0, 200);
+            assert!(e.as_ref().is_err_and(|m| m.contains("swept")), "{e:?}");
+            // too few rows
+            assert!(circle(&refs(&ok[..10]), C, 1.0, 4.0).within(0.01, 1.0, 200).is_err());
+        }
+
+        fn flown_eight(c: [f64; 3], size: [f64; 2], phase0: f64) -> Vec<Row> {
+            track(4.0, 10.0, |t| {
+                let th = TAU * (t - 4.0) / 6.0 + phase0;
+                [
+                    c[0] + size[0] * th.sin(),
+                    c[1] + size[1] * (2.0 * th).sin(),
+                    c[2],
+                ]
+            })
+        }
+
+        #[test]
+        fn figure_eight_check_is_phase_free_and_fails_wrong_shapes() {
+            let size = [0.45, 0.25];
+            // any phase of the right curve passes
+            for phase0 in [0.0, 1.0, 2.5] {
+                let ok = flown_eight(C, size, phase0);
+                let e = figure_eight(&refs(&ok), C, size);
+                assert!(e.rms_m < 1e-5 && e.coverage == 1.0, "{e:?}");
+                e.within(0.02, 200).unwrap();
+            }
+            // wrong size: 10 % larger
+            let big = flown_eight(C, [0.495, 0.275], 0.0);
+            assert!(figure_eight(&refs(&big), C, size).within(0.01, 200).is_err());
+            // x and y swapped (the eight lies the other way)
+            let swapped = flown_eight(C, [0.25, 0.45], 0.0);
+            assert!(figure_eight(&refs(&swapped), C, size).within(0.02, 200).is_err());
+            // wrong centre: 5 cm off
+            let off = flown_eight([0.05, 0.0, 1.0], size, 0.0);
+            assert!(figure_eight(&refs(&off), C, size).within(0.02, 200).is_err());
+            // a circle through the centre is not a figure eight
+            let circ = track(4.0, 10.0, |t| {
+                let a = TAU * (t - 4.0) / 6.0;
+                [0.2 * a.cos() - 0.2, 0.2 * a.sin(), 1.0]
+            });
+            assert!(figure_eight(&refs(&circ), C, size).within(0.02, 200).is_err());
+            // hovering at the centre lies on the curve but covers none of it
+            let parked = track(4.0, 10.0, |_| C);
+            let e = figure_eight(&refs(&parked), C, size);
+            assert!(e.rms_m < 1e-9, "{e:?}");
+            let msg = e.within(0.02, 200).unwrap_err();
+            assert!(msg.contains("flown"), "{msg}");
+        }
+
+        #[test]
+        fn point_check_fails_the_wrong_point() {
+            let at = track(5.0, 10.0, |_| [0.0, 0.0, 1.0]);
+            point(&refs(&at), [0.0, 0.0, 1.0]).within(0.005, 100).unwrap();
+            let high = track(5.0, 10.0, |_| [0.0, 0.0, 1.01]);
+            let p = point(&refs(&high), [0.0, 0.0, 1.0]);
+            assert!((p.rms_m - 0.01).abs() < 1e-12, "{p:?}");
+            assert!(p.within(0.005, 100).is_err());
+        }
+
+        #[test]
+        fn waypoint_check_fails_a_skipped_or_misordered_waypoint() {
+            let wps = [[1.0, 0.0, 1.0], [1.0, 1.0, 1.0], [0.0, 0.0, 1.0]];
+            // straight lines through the waypoints at 1 m/s, sampled at 50 Hz
+            let legs = |pts: &[[f64; 3]]| -> Vec<Row> {
+                let mut v = Vec::new();
+                let mut t = 0.0;
+                let mut prev = [0.0, 0.0, 1.0];
+                for q in pts {
+                    let len = dist(prev, *q);
+                    let n = (len * 50.0).ceil() as usize;
+                    for k in 0..n {
+                        let s = k as f64 / n as f64;
+                        let p = [0, 1, 2].map(|i| prev[i] + s * (q[i] - prev[i]));
+                        v.push(Row::synthetic(t, 0, "track", p));
+                        t += len / n as f64;
+                    }
+                    prev = *q;
+                }
+                v.push(Row::synthetic(t, 0, "track", prev));
+                v
+            };
+            let ok = legs(&wps);
+            let passes = waypoints(&refs(&ok), &wps, 0.0);
+            waypoints_within(&passes, 0.01).unwrap();
+            // cutting the corner at the second waypoint by 10 cm
+            let cut = legs(&[wps[0], [0.95, 0.9, 1.0], wps[2]]);
+            let e = waypoints_within(&waypoints(&refs(&cut), &wps, 0.0), 0.01);
+            assert!(e.as_ref().is_err_and(|m| m.contains("waypoint 1")), "{e:?}");
+            // the second and first visited the other way round
+            let swapped = legs(&[wps[1], wps[0], wps[2]]);
+            let e = waypoints_within(&waypoints(&refs(&swapped), &wps, 0.0), 0.01);
+            assert!(e.is_err(), "{e:?}");
+        }
+
+        #[test]
+        fn rest_points_follow_takeoff_go_to_and_waypoints_of_the_file() {
+            let sc = Scenario::from_toml(
+                r#"
+name = "t"
+duration_s = 10.0
+[[vehicles]]
+id = 0
+vehicle = "crazyflie"
+p = [1.0, 2.0, 0.0]
+[[mission]]
+at_s = 0.5
+action = { type = "takeoff", height_m = 1.0, duration_s = 2.0 }
+[[mission]]
+at_s = 3.0
+action = { type = "go_to", p = [0.5, 0.0, 0.2], duration_s = 1.0, relative = true }
+[[mission]]
+at_s = 5.0
+action = { type = "circle", center_m = [0.0, 0.0, 1.0], radius_m = 1.0, period_s = 4.0, laps = 1.0 }
+"#,
+                Path::new("t.toml"),
+            )
+            .unwrap();
+            assert_eq!(rest_point(&sc, 0, 0.1).unwrap(), Some([1.0, 2.0, 0.0]));
+            assert_eq!(rest_point(&sc, 0, 2.9).unwrap(), Some([1.0, 2.0, 1.0]));
+            assert_eq!(rest_point(&sc, 0, 4.9).unwrap(), Some([1.5, 2.0, 0.2]));
+            assert_eq!(rest_point(&sc, 0, 6.0).unwrap(), None);
+            assert!(rest_point(&sc, 7, 1.0).is_err());
+        }
     }
 }

@@ -4,6 +4,7 @@
 
 use std::process::Command;
 use std::time::{Duration, Instant};
+use swarm_tests::commanded::{self, MissionAction};
 use swarm_tests::*;
 
 fn f(v: &serde_json::Value) -> f64 {
@@ -43,6 +44,56 @@ fn four_agents_take_off_fly_the_figure_and_land() {
     assert!(run.dir.join("summary.json").is_file());
     assert!(run.dir.join("paths.png").is_file());
     assert!(run.dir.join("agent-3.log").is_file());
+    // the flown paths against the scenario file's figure eight about each
+    // start and the point each returns to (not the agents' own reference),
+    // with the summary's tracking bound
+    let sc = commanded::load(&workspace().join("deploy/scenarios/demo.toml")).unwrap();
+    let tel = run.telemetry().unwrap();
+    for id in 0..4 {
+        let st = commanded::step(&sc, id, |a| matches!(a, MissionAction::FigureEight { .. }))
+            .unwrap();
+        let MissionAction::FigureEight {
+            center_m,
+            size_m,
+            period_s,
+            laps,
+            ramp_s,
+            relative,
+        } = st.action
+        else {
+            unreachable!()
+        };
+        let start = commanded::start(&sc, id).unwrap();
+        let c = commanded::resolve(start, center_m, relative);
+        // the whole eight (the ramps keep the path on the curve)
+        let t_end = st.at_s + laps * period_s + ramp_s;
+        let rows = tel.window(id, (st.at_s, t_end), Some("track"));
+        let e = commanded::figure_eight(&rows, c, size_m);
+        eprintln!(
+            "demo agent {id}: distance to the commanded figure eight RMS {:.2} mm, max {:.2} mm, {:.0} % of the curve flown, {} rows",
+            e.rms_m * 1e3,
+            e.max_m * 1e3,
+            e.coverage * 100.0,
+            e.n
+        );
+        e.within(0.02, 200)
+            .unwrap_or_else(|m| panic!("agent {id}: {m}"));
+        // back over the start: the go_to's point, from its end to the landing
+        let go = commanded::step(&sc, id, |a| matches!(a, MissionAction::GoTo { .. })).unwrap();
+        let MissionAction::GoTo { duration_s, .. } = go.action else {
+            unreachable!()
+        };
+        let land = commanded::step(&sc, id, |a| matches!(a, MissionAction::Land { .. })).unwrap();
+        let t0 = go.at_s + duration_s;
+        let p = commanded::rest_point(&sc, id, t0).unwrap().expect("a rest point");
+        let h = commanded::point(&tel.window(id, (t0, land.at_s), None), p);
+        eprintln!(
+            "demo agent {id}: at the commanded return point RMS {:.2} mm",
+            h.rms_m * 1e3
+        );
+        h.within(0.02, 25)
+            .unwrap_or_else(|m| panic!("agent {id} back over its start: {m}"));
+    }
 }
 
 #[test]
@@ -53,6 +104,15 @@ fn hover_on_motion_capture_holds_within_5_mm() {
     assert!(n > 100, "{n} rows");
     assert!(rms <= 0.005, "hover RMS {rms:.4} m");
     assert_eq!(run.summary["collisions"], 0);
+    // the flown position against the scenario's take-off point, same bound
+    let sc = commanded::load(&shipped("hover")).unwrap();
+    let p = commanded::rest_point(&sc, 0, 5.0).unwrap().expect("a rest point");
+    let h = commanded::point(&tel.window(0, (5.0, f64::INFINITY), Some("hover")), p);
+    eprintln!(
+        "hover: RMS distance to the commanded point {p:?} {:.2} mm",
+        h.rms_m * 1e3
+    );
+    h.within(0.005, 100).unwrap();
 }
 
 fn circle_rms(run: &Run) -> f64 {
@@ -63,12 +123,48 @@ fn circle_rms(run: &Run) -> f64 {
     rms
 }
 
+/// The flown circle against the circle of the scenario file (centre, radius,
+/// angular speed from the file): radial and height RMS within `tol_m`,
+/// from 1 s after the entry ramp to the start of the exit ramp.
+fn check_flown_circle(run: &Run, scenario: &std::path::Path, tol_m: f64) {
+    let sc = commanded::load(scenario).unwrap();
+    let st = commanded::step(&sc, 0, |a| matches!(a, MissionAction::Circle { .. })).unwrap();
+    let MissionAction::Circle {
+        center_m,
+        radius_m,
+        period_s,
+        laps,
+        ramp_s,
+        relative,
+    } = st.action
+    else {
+        unreachable!()
+    };
+    let c = commanded::resolve(commanded::start(&sc, 0).unwrap(), center_m, relative);
+    let tel = run.telemetry().unwrap();
+    let window = (st.at_s + ramp_s + 1.0, st.at_s + laps * period_s);
+    let rows = tel.window(0, window, Some("track"));
+    let k = commanded::circle(&rows, c, radius_m, period_s);
+    eprintln!(
+        "circle flown vs commanded ({:.1}–{:.1} s): radial RMS {:.2} mm (max {:.2} mm), height RMS {:.2} mm, swept {:.4} rad of {:.4} rad",
+        window.0,
+        window.1,
+        k.radial_rms_m * 1e3,
+        k.radial_max_m * 1e3,
+        k.height_rms_m * 1e3,
+        k.swept_rad,
+        k.commanded_swept_rad
+    );
+    k.within(tol_m, radius_m, 200).unwrap();
+}
+
 #[test]
 fn circle_on_motion_capture_tracks_within_1_cm() {
     let run = swarm_up(&shipped("circle"), "circle", &["--no-coordinator"]).unwrap();
     let rms = circle_rms(&run);
     eprintln!("circle, mocap, aero off: tracking RMS {:.2} mm", rms * 1e3);
     assert!(rms <= 0.01, "circle RMS {rms:.4} m");
+    check_flown_circle(&run, &shipped("circle"), 0.01);
 }
 
 #[test]
@@ -86,6 +182,7 @@ fn circle_on_true_state_tracks_within_5_mm() {
         rms * 1e3
     );
     assert!(rms <= 0.005, "circle RMS {rms:.4} m");
+    check_flown_circle(&run, &sc, 0.005);
 }
 
 #[test]

@@ -2,6 +2,7 @@
 //! real plant and agent processes, sensor faults injected by the plant from
 //! the scenario's `[faults]` table.
 
+use swarm_tests::commanded::{self, MissionAction};
 use swarm_tests::*;
 
 fn f(v: &serde_json::Value) -> f64 {
@@ -53,6 +54,35 @@ fn gps_circle_on_the_ukf_and_gps_jumps_are_rejected() {
     let mean_r = circle.iter().map(|r| r.p[0].hypot(r.p[1])).sum::<f64>() / circle.len() as f64;
     assert!((mean_r - 1.0).abs() < 0.15, "mean radius {mean_r}");
     assert_eq!(stat(&clean, 0, "gps_rejected_gate"), 0);
+    // the flown circle against the scenario's circle: the truth is off the
+    // commanded path by the estimate's error plus the tracking error, so
+    // the bound is the estimate bound plus the circle tracking bound
+    let sc = commanded::load(&shipped("gps-circle")).unwrap();
+    let st = commanded::step(&sc, 0, |a| matches!(a, MissionAction::Circle { .. })).unwrap();
+    let MissionAction::Circle {
+        center_m,
+        radius_m,
+        period_s,
+        laps,
+        ramp_s,
+        relative,
+    } = st.action
+    else {
+        unreachable!()
+    };
+    let c = commanded::resolve(commanded::start(&sc, 0).unwrap(), center_m, relative);
+    let window = (st.at_s + ramp_s + 1.0, st.at_s + laps * period_s);
+    let k = commanded::circle(&tel.window(0, window, Some("track")), c, radius_m, period_s);
+    eprintln!(
+        "gps-circle flown vs commanded ({:.1}–{:.1} s): radial RMS {:.1} mm, height RMS {:.1} mm, swept {:.3} of {:.3} rad",
+        window.0,
+        window.1,
+        k.radial_rms_m * 1e3,
+        k.height_rms_m * 1e3,
+        k.swept_rad,
+        k.commanded_swept_rad
+    );
+    k.within(0.15 + 0.01, radius_m, 200).unwrap();
 
     // 10 m jumps at 5, 8, ..., 23 s: 7 jumps while flying
     let jumps = scenario_variant(
@@ -122,6 +152,27 @@ fn mocap_dropout_in_hover_is_bounded_and_recovers() {
         worst_after * 1e3
     );
     assert!(worst_after < 0.005, "error after recovery {worst_after}");
+    // the flown position against the take-off point of the file: with
+    // motion capture (before the dropout) within the hover bound (5 mm)
+    let sc = commanded::load(&shipped("mocap-dropout")).unwrap();
+    let dropout = sc.faults.dropouts.first().expect("a dropout");
+    let takeoff = commanded::step(&sc, 0, |a| matches!(a, MissionAction::Takeoff { .. })).unwrap();
+    let MissionAction::Takeoff { duration_s, .. } = takeoff.action else {
+        unreachable!()
+    };
+    let p = commanded::rest_point(&sc, 0, dropout.start_s).unwrap().expect("a rest point");
+    let before = (takeoff.at_s + duration_s + 1.0, dropout.start_s);
+    let h = commanded::point(&tel.window(0, before, Some("hover")), p);
+    let during = commanded::point(&tel.window(0, (dropout.start_s, dropout.end_s), None), p);
+    eprintln!(
+        "mocap dropout: at the commanded point {p:?}: RMS {:.2} mm before the dropout ({:.1}–{:.1} s), {:.1} mm (max {:.1} mm) during it",
+        h.rms_m * 1e3,
+        before.0,
+        before.1,
+        during.rms_m * 1e3,
+        during.max_m * 1e3
+    );
+    h.within(0.005, 50).unwrap();
 }
 
 /// The supervisor's reaction: motion capture lost for good, the position

@@ -1,6 +1,7 @@
 //! End-to-end flights of issue 4 (real processes over a private Zenoh
 //! router): the minimum-snap scenario and the recovery scenario.
 
+use swarm_tests::commanded::{self, MissionAction};
 use swarm_tests::*;
 
 fn f(v: &serde_json::Value) -> f64 {
@@ -34,6 +35,47 @@ fn minsnap_on_the_default_estimator_tracks_within_1_cm() {
     assert!(rms <= 0.01, "minsnap RMS {rms:.4} m");
     assert_eq!(run.summary["collisions"], 0);
     assert_eq!(run.report["agents"][0]["final_mode"], "landed");
+
+    // The flown path against the scenario file's waypoints (not the
+    // agent's plan): each passed, in order, within the tracking bound.
+    let sc = commanded::load(&shipped("minsnap")).unwrap();
+    let st = commanded::step(&sc, 0, |a| matches!(a, MissionAction::FlyWaypoints { .. })).unwrap();
+    assert_eq!(st.at_s, MINSNAP_FLY_AT_S);
+    let MissionAction::FlyWaypoints {
+        waypoints,
+        relative,
+        ..
+    } = &st.action
+    else {
+        unreachable!()
+    };
+    let start = commanded::start(&sc, 0).unwrap();
+    let wps: Vec<[f64; 3]> = waypoints
+        .iter()
+        .map(|w| commanded::resolve(start, w.p_m, *relative))
+        .collect();
+    let rows = tel.window(0, (st.at_s, f64::INFINITY), Some("track"));
+    let passes = commanded::waypoints(&rows, &wps, st.at_s);
+    for (w, p) in wps.iter().zip(&passes) {
+        if let Some((d, t)) = p {
+            eprintln!(
+                "minsnap: waypoint {w:?} passed at {t:.2} s, closest {:.2} mm",
+                d * 1e3
+            );
+        }
+    }
+    commanded::waypoints_within(&passes, 0.01).unwrap();
+    // then at rest at the last waypoint until the landing (hover bound, 5 mm)
+    let land = commanded::step(&sc, 0, |a| matches!(a, MissionAction::Land { .. })).unwrap();
+    let rest = commanded::rest_point(&sc, 0, land.at_s).unwrap().expect("a rest point");
+    let hover = tel.window(0, (st.at_s, land.at_s), Some("hover"));
+    let h = commanded::point(&hover, rest);
+    eprintln!(
+        "minsnap: at the last waypoint {rest:?} after the plan: RMS {:.2} mm over {} rows",
+        h.rms_m * 1e3,
+        h.n
+    );
+    h.within(0.005, 25).unwrap();
 }
 
 #[test]

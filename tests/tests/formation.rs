@@ -10,7 +10,10 @@
 use nalgebra::Vector3;
 use std::sync::Mutex;
 use swarm_agent::formation_mission::cruise_path;
-use swarm_tests::formation::{convergence_time, min_pair_distance, snapshots, Formation, Shape};
+use swarm_tests::formation::{
+    centroid, commanded as commanded_formations, convergence_time, min_pair_distance, snapshots,
+    Formation, Shape,
+};
 use swarm_tests::*;
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -71,6 +74,13 @@ fn twelve_agents_random_to_circle_then_hexagon_ellipse_line_square() {
         (38.0, 48.0, 10.0, Formation::new(Shape::Line, c, 3.0, 0.0)),
         (48.0, 58.0, 10.0, Formation::new(Shape::Square, c, 1.8, 0.0)),
     ];
+    // the shapes judged are the ones the scenario file commands
+    let sc = commanded::load(&shipped("formation-shapes")).unwrap();
+    let cmd = commanded_formations(&sc);
+    assert_eq!(cmd.len(), steps.len(), "{cmd:?}");
+    for (c, (t0, _, _, f)) in cmd.iter().zip(&steps) {
+        assert_eq!((c.at_s, c.formation), (*t0, *f), "the file commands {c:?}");
+    }
     for (t0, t1, limit, f) in steps {
         let got = convergence_time(&tel, &f, fixed, 12, (t0, t1), HOLD_S);
         let Some((t, fit)) = got else {
@@ -100,6 +110,10 @@ fn kill_three_of_a_converged_circle_then_start_two() {
     check_safety(&run);
     let tel = run.telemetry().expect("telemetry");
     let circle = Formation::new(Shape::Circle, center(), 2.0, 0.0);
+    let sc = commanded::load(&shipped("formation-churn")).unwrap();
+    let cmd = commanded_formations(&sc);
+    assert_eq!(cmd.len(), 1, "{cmd:?}");
+    assert_eq!((cmd[0].at_s, cmd[0].formation), (3.0, circle), "{cmd:?}");
     let (t12, _) = convergence_time(&tel, &circle, fixed, 12, (3.0, 16.0), HOLD_S)
         .expect("12 converged before the kill");
     eprintln!("12 robots converged {:.2} s after the command", t12 - 3.0);
@@ -177,4 +191,52 @@ fn leader_moves_the_circle_10_m_at_1_mps_shape_error_rms_below_10_cm() {
     assert!(rms <= 0.10, "shape error RMS {rms} m > 0.10 m");
     let end = path.eval(path.t_end()).p;
     assert!((end.x - 10.0).abs() < 1e-9);
+
+    // Against the file alone (not the agents' path code): the circle and
+    // the straight segment its centre is commanded along.
+    let sc = commanded::load(&shipped("formation-moving")).unwrap();
+    let cmd = commanded_formations(&sc);
+    assert_eq!(cmd.len(), 2, "{cmd:?}");
+    assert_eq!((cmd[0].at_s, cmd[0].formation), (3.0, circle), "{cmd:?}");
+    let mv = cmd[1];
+    assert_eq!((mv.at_s, mv.formation), (16.0, circle), "{mv:?}");
+    let a: [f64; 3] = mv.formation.center_m.into();
+    let b = mv.path_to_m.expect("a path_to_m");
+    // the shortest time the file allows for the path, s
+    let t_arrive = mv.at_s + (Vector3::from(b) - Vector3::from(a)).norm() / mv.speed_m_s;
+    // while moving, the swarm's centroid (the centre of the 12 circle
+    // slots) stays on the commanded segment, within the shape bound
+    let (mut worst_off, mut n_c) = (0.0f64, 0usize);
+    for rows in snapshots(&tel).values() {
+        let t = rows[0].t;
+        if t < mv.at_s || t > t_arrive || rows.len() != 12 {
+            continue;
+        }
+        let c: [f64; 3] = centroid(rows).into();
+        worst_off = worst_off.max(commanded::to_segment(c, a, b).0);
+        n_c += 1;
+    }
+    // at the end of the run the circle stands at the end of the segment
+    let last = snapshots(&tel)
+        .into_values()
+        .rev()
+        .find(|rows| rows.len() == 12)
+        .expect("a snapshot of all 12");
+    let mut at_end = circle;
+    at_end.center_m = Vector3::from(b);
+    let p_last: Vec<[f64; 3]> = last.iter().map(|r| r.p).collect();
+    let fit_end = swarm_tests::formation::fit(&at_end, &p_last);
+    let c_end = (centroid(&last) - Vector3::from(b)).norm();
+    eprintln!(
+        "moving vs the file: centroid off the commanded segment ≤ {:.3} m over {n_c} snapshots; at {:.2} s centroid {:.3} m from {b:?}, slot error {:.3} m",
+        worst_off, last[0].t, c_end, fit_end.max_slot_error_m
+    );
+    assert!(n_c > 200, "{n_c} snapshots");
+    assert!(worst_off <= 0.10, "centroid {worst_off} m off the segment");
+    assert!(c_end <= 0.10, "centroid {c_end} m from the end of the path");
+    assert!(
+        fit_end.max_slot_error_m <= 0.10,
+        "slot error {} m at the end of the path",
+        fit_end.max_slot_error_m
+    );
 }

@@ -5,6 +5,7 @@
 
 use swarm_core::so3;
 use swarm_core::vehicle::VehicleSpec;
+use swarm_tests::commanded::{self, MissionAction};
 use swarm_tests::*;
 
 /// The wall of `window.toml`: x range, slot half width (y) and z range, m.
@@ -79,4 +80,28 @@ fn window_is_passed_rolled_to_90_degrees_without_contact_and_ends_in_hover() {
     assert_eq!(run.summary["collisions"], 0);
     assert_eq!(run.report["agents"][0]["final_mode"], "hover");
     assert!(min_z > 0.2, "min z {min_z}");
+    // The flown path against the file's `through_m` (the slot's centre,
+    // passed at the middle of the hold): rolled to 90°, the body's half
+    // height must fit in the slot's half width, so the centre may be off
+    // it by at most that margin.
+    let sc = commanded::load(&shipped("window")).unwrap();
+    let st = commanded::step(&sc, 0, |a| matches!(a, MissionAction::RollPass { .. })).unwrap();
+    let MissionAction::RollPass {
+        through_m,
+        relative,
+        ..
+    } = st.action
+    else {
+        unreachable!()
+    };
+    let through = commanded::resolve(commanded::start(&sc, 0).unwrap(), through_m, relative);
+    let rows = tel.window(0, (st.at_s, f64::INFINITY), None);
+    let (d, t) = commanded::closest_approach(&rows, through, st.at_s).expect("rows");
+    let margin = SLOT_HALF_W_M - half[2];
+    eprintln!(
+        "window: closest to the commanded slot centre {through:?}: {:.1} mm at {t:.2} s (margin {:.1} mm)",
+        d * 1e3,
+        margin * 1e3
+    );
+    assert!(d <= margin, "passed {d} m from the slot centre, margin {margin} m");
 }
