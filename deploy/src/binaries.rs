@@ -43,7 +43,24 @@ pub fn ensure_built(skip: bool) -> Result<()> {
     let workspace = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
     eprintln!("building swarm-plant, swarm-agent, swarm-coordinator (profile {profile}) ...");
-    let status = Command::new(cargo)
+    let mut cmd = Command::new(cargo);
+    // Under `cargo run` this process carries the variables cargo sets for a
+    // package (CARGO_PKG_NAME, CARGO_MANIFEST_DIR, ...). Build scripts that
+    // watch them (`rerun-if-env-changed`, e.g. ring's) would see them change
+    // and the nested build would recompile zenoh's TLS stack, and the next
+    // plain build again: build in a plain environment.
+    for (k, _) in std::env::vars_os() {
+        let k = k.to_string_lossy();
+        if k.starts_with("CARGO_PKG_")
+            || k.starts_with("CARGO_MANIFEST_")
+            || k.starts_with("CARGO_BIN_")
+            || k == "CARGO_CRATE_NAME"
+            || k == "CARGO_PRIMARY_PACKAGE"
+        {
+            cmd.env_remove(k.as_ref());
+        }
+    }
+    let status = cmd
         .current_dir(&workspace)
         .args(["build", "--profile", &profile, "--quiet"])
         .args([
