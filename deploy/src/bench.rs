@@ -152,8 +152,18 @@ impl SizeRow {
             ),
             r(self.p50_us, self.p50_us_min, self.p50_us_max, 0),
             r(self.p99_us, self.p99_us_min, self.p99_us_max, 0),
-            r(self.bare_p50_us, self.bare_p50_us_min, self.bare_p50_us_max, 0),
-            r(self.bare_p99_us, self.bare_p99_us_min, self.bare_p99_us_max, 0),
+            r(
+                self.bare_p50_us,
+                self.bare_p50_us_min,
+                self.bare_p50_us_max,
+                0
+            ),
+            r(
+                self.bare_p99_us,
+                self.bare_p99_us_min,
+                self.bare_p99_us_max,
+                0
+            ),
             if self.missed_ticks_max == 0.0 {
                 "0".to_string()
             } else {
@@ -231,8 +241,9 @@ pub async fn ping_pong_process(
                 .await
                 .map_err(|e| anyhow!("subscribing to the pings: {e}"))?;
             // answer until stopped (SIGTERM from the launcher)
-            let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-                .context("installing the SIGTERM handler")?;
+            let mut term =
+                tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+                    .context("installing the SIGTERM handler")?;
             term.recv().await;
             let _ = session.close().await;
             Ok(())
@@ -263,7 +274,9 @@ pub async fn ping_pong_process(
                     .put(payload.clone())
                     .await
                     .map_err(|e| anyhow!("{e}"))?;
-                if let Ok(Some(_)) = tokio::time::timeout(Duration::from_millis(100), rx.recv()).await {
+                if let Ok(Some(_)) =
+                    tokio::time::timeout(Duration::from_millis(100), rx.recv()).await
+                {
                     break;
                 }
                 if t0.elapsed().as_secs_f64() > ECHO_STARTUP_S {
@@ -340,11 +353,8 @@ async fn bare_ping_pong(net: &NetArgs, count: usize, logs: &Path) -> Result<Ping
             .take()
             .ok_or_else(|| anyhow!("pinger stdout not captured"))?;
         let mut text = String::new();
-        let read = tokio::time::timeout(
-            Duration::from_secs(60),
-            stdout.read_to_string(&mut text),
-        )
-        .await;
+        let read =
+            tokio::time::timeout(Duration::from_secs(60), stdout.read_to_string(&mut text)).await;
         let status = ping.child.wait().await.context("waiting for the pinger")?;
         if read.is_err() || !status.success() {
             bail!(
@@ -485,11 +495,21 @@ mod tests {
             bare_p99_us: 300.0,
             missed_ticks: missed,
         };
-        let row =
-            SizeRow::of(32, 5.0, &[rep(0.7, 2000.0, 0), rep(0.5, 2600.0, 2), rep(0.9, 1800.0, 0)])
-                .unwrap();
+        let row = SizeRow::of(
+            32,
+            5.0,
+            &[
+                rep(0.7, 2000.0, 0),
+                rep(0.5, 2600.0, 2),
+                rep(0.9, 1800.0, 0),
+            ],
+        )
+        .unwrap();
         assert_eq!(row.realtime_factor, 0.7);
-        assert_eq!((row.realtime_factor_min, row.realtime_factor_max), (0.5, 0.9));
+        assert_eq!(
+            (row.realtime_factor_min, row.realtime_factor_max),
+            (0.5, 0.9)
+        );
         assert_eq!(row.p50_us, 2000.0);
         assert_eq!(row.p99_us, 4000.0);
         assert_eq!((row.missed_ticks, row.missed_ticks_max), (0.0, 2.0));
@@ -505,7 +525,11 @@ mod tests {
         ] {
             assert!(v.get(k).is_some(), "{k} missing: {v}");
         }
-        assert!(row.markdown().contains("0.70 (0.50–0.90)"), "{}", row.markdown());
+        assert!(
+            row.markdown().contains("0.70 (0.50–0.90)"),
+            "{}",
+            row.markdown()
+        );
     }
 }
 

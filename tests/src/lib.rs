@@ -897,7 +897,10 @@ pub mod commanded {
             let ok = flown_circle(C, 1.0, 4.0);
             let c = circle(&refs(&ok), C, 1.0, 4.0);
             assert!(c.radial_rms_m < 1e-12 && c.height_rms_m < 1e-12, "{c:?}");
-            assert!((c.swept_rad - 3.0 * std::f64::consts::PI).abs() < 1e-9, "{c:?}");
+            assert!(
+                (c.swept_rad - 3.0 * std::f64::consts::PI).abs() < 1e-9,
+                "{c:?}"
+            );
             c.within(0.01, 1.0, 200).unwrap();
             // wrong radius: 1.02 m instead of 1 m
             let wrong_r = flown_circle(C, 1.02, 4.0);
@@ -906,7 +909,10 @@ pub mod commanded {
             // wrong centre: 3 cm off in x (radial RMS ≈ 3 cm / √2)
             let wrong_c = flown_circle([0.03, 0.0, 1.0], 1.0, 4.0);
             let c2 = circle(&refs(&wrong_c), C, 1.0, 4.0);
-            assert!((c2.radial_rms_m - 0.03 / 2f64.sqrt()).abs() < 1e-3, "{c2:?}");
+            assert!(
+                (c2.radial_rms_m - 0.03 / 2f64.sqrt()).abs() < 1e-3,
+                "{c2:?}"
+            );
             assert!(c2.within(0.01, 1.0, 200).is_err());
             // wrong height: 2 cm low
             let low = flown_circle([0.0, 0.0, 0.98], 1.0, 4.0);
@@ -921,7 +927,9 @@ pub mod commanded {
             let e = circle(&refs(&parked), C, 1.0, 4.0).within(0.01, 1.0, 200);
             assert!(e.as_ref().is_err_and(|m| m.contains("swept")), "{e:?}");
             // too few rows
-            assert!(circle(&refs(&ok[..10]), C, 1.0, 4.0).within(0.01, 1.0, 200).is_err());
+            assert!(circle(&refs(&ok[..10]), C, 1.0, 4.0)
+                .within(0.01, 1.0, 200)
+                .is_err());
         }
 
         fn flown_eight(c: [f64; 3], size: [f64; 2], phase0: f64) -> Vec<Row> {
@@ -947,19 +955,27 @@ pub mod commanded {
             }
             // wrong size: 10 % larger
             let big = flown_eight(C, [0.495, 0.275], 0.0);
-            assert!(figure_eight(&refs(&big), C, size).within(0.01, 200).is_err());
+            assert!(figure_eight(&refs(&big), C, size)
+                .within(0.01, 200)
+                .is_err());
             // x and y swapped (the eight lies the other way)
             let swapped = flown_eight(C, [0.25, 0.45], 0.0);
-            assert!(figure_eight(&refs(&swapped), C, size).within(0.02, 200).is_err());
+            assert!(figure_eight(&refs(&swapped), C, size)
+                .within(0.02, 200)
+                .is_err());
             // wrong centre: 5 cm off
             let off = flown_eight([0.05, 0.0, 1.0], size, 0.0);
-            assert!(figure_eight(&refs(&off), C, size).within(0.02, 200).is_err());
+            assert!(figure_eight(&refs(&off), C, size)
+                .within(0.02, 200)
+                .is_err());
             // a circle through the centre is not a figure eight
             let circ = track(4.0, 10.0, |t| {
                 let a = TAU * (t - 4.0) / 6.0;
                 [0.2 * a.cos() - 0.2, 0.2 * a.sin(), 1.0]
             });
-            assert!(figure_eight(&refs(&circ), C, size).within(0.02, 200).is_err());
+            assert!(figure_eight(&refs(&circ), C, size)
+                .within(0.02, 200)
+                .is_err());
             // hovering at the centre lies on the curve but covers none of it
             let parked = track(4.0, 10.0, |_| C);
             let e = figure_eight(&refs(&parked), C, size);
@@ -971,7 +987,9 @@ pub mod commanded {
         #[test]
         fn point_check_fails_the_wrong_point() {
             let at = track(5.0, 10.0, |_| [0.0, 0.0, 1.0]);
-            point(&refs(&at), [0.0, 0.0, 1.0]).within(0.005, 100).unwrap();
+            point(&refs(&at), [0.0, 0.0, 1.0])
+                .within(0.005, 100)
+                .unwrap();
             let high = track(5.0, 10.0, |_| [0.0, 0.0, 1.01]);
             let p = point(&refs(&high), [0.0, 0.0, 1.0]);
             assert!((p.rms_m - 0.01).abs() < 1e-12, "{p:?}");

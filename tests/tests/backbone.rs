@@ -50,8 +50,8 @@ fn four_agents_take_off_fly_the_figure_and_land() {
     let sc = commanded::load(&workspace().join("deploy/scenarios/demo.toml")).unwrap();
     let tel = run.telemetry().unwrap();
     for id in 0..4 {
-        let st = commanded::step(&sc, id, |a| matches!(a, MissionAction::FigureEight { .. }))
-            .unwrap();
+        let st =
+            commanded::step(&sc, id, |a| matches!(a, MissionAction::FigureEight { .. })).unwrap();
         let MissionAction::FigureEight {
             center_m,
             size_m,
@@ -85,7 +85,9 @@ fn four_agents_take_off_fly_the_figure_and_land() {
         };
         let land = commanded::step(&sc, id, |a| matches!(a, MissionAction::Land { .. })).unwrap();
         let t0 = go.at_s + duration_s;
-        let p = commanded::rest_point(&sc, id, t0).unwrap().expect("a rest point");
+        let p = commanded::rest_point(&sc, id, t0)
+            .unwrap()
+            .expect("a rest point");
         let h = commanded::point(&tel.window(id, (t0, land.at_s), None), p);
         eprintln!(
             "demo agent {id}: at the commanded return point RMS {:.2} mm",
@@ -106,7 +108,9 @@ fn hover_on_motion_capture_holds_within_5_mm() {
     assert_eq!(run.summary["collisions"], 0);
     // the flown position against the scenario's take-off point, same bound
     let sc = commanded::load(&shipped("hover")).unwrap();
-    let p = commanded::rest_point(&sc, 0, 5.0).unwrap().expect("a rest point");
+    let p = commanded::rest_point(&sc, 0, 5.0)
+        .unwrap()
+        .expect("a rest point");
     let h = commanded::point(&tel.window(0, (5.0, f64::INFINITY), Some("hover")), p);
     eprintln!(
         "hover: RMS distance to the commanded point {p:?} {:.2} mm",

@@ -160,7 +160,9 @@ fn mocap_dropout_in_hover_is_bounded_and_recovers() {
     let MissionAction::Takeoff { duration_s, .. } = takeoff.action else {
         unreachable!()
     };
-    let p = commanded::rest_point(&sc, 0, dropout.start_s).unwrap().expect("a rest point");
+    let p = commanded::rest_point(&sc, 0, dropout.start_s)
+        .unwrap()
+        .expect("a rest point");
     let before = (takeoff.at_s + duration_s + 1.0, dropout.start_s);
     let h = commanded::point(&tel.window(0, before, Some("hover")), p);
     let during = commanded::point(&tel.window(0, (dropout.start_s, dropout.end_s), None), p);

@@ -67,7 +67,9 @@ fn minsnap_on_the_default_estimator_tracks_within_1_cm() {
     commanded::waypoints_within(&passes, 0.01).unwrap();
     // then at rest at the last waypoint until the landing (hover bound, 5 mm)
     let land = commanded::step(&sc, 0, |a| matches!(a, MissionAction::Land { .. })).unwrap();
-    let rest = commanded::rest_point(&sc, 0, land.at_s).unwrap().expect("a rest point");
+    let rest = commanded::rest_point(&sc, 0, land.at_s)
+        .unwrap()
+        .expect("a rest point");
     let hover = tel.window(0, (st.at_s, land.at_s), Some("hover"));
     let h = commanded::point(&hover, rest);
     eprintln!(

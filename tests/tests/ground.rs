@@ -147,7 +147,12 @@ fn two_ground_robots_and_two_quadrotors_share_one_plant() {
                 };
                 let c = commanded::resolve(commanded::start(&sc, id).unwrap(), center_m, relative);
                 let window = (st.at_s + ramp_s + 1.0, st.at_s + laps * period_s);
-                let k = commanded::circle(&tel.window(id, window, Some("track")), c, radius_m, period_s);
+                let k = commanded::circle(
+                    &tel.window(id, window, Some("track")),
+                    c,
+                    radius_m,
+                    period_s,
+                );
                 eprintln!(
                     "mixed quadrotor {id}: circle radial RMS {:.2} mm, height RMS {:.2} mm, swept {:.3} of {:.3} rad",
                     k.radial_rms_m * 1e3,

@@ -103,5 +103,8 @@ fn window_is_passed_rolled_to_90_degrees_without_contact_and_ends_in_hover() {
         d * 1e3,
         margin * 1e3
     );
-    assert!(d <= margin, "passed {d} m from the slot centre, margin {margin} m");
+    assert!(
+        d <= margin,
+        "passed {d} m from the slot centre, margin {margin} m"
+    );
 }
