@@ -25,6 +25,7 @@
 //! stretched: the sender learns from the log that it must ask for a longer
 //! duration, and the robot never flies something other than what was asked.
 
+use crate::formation::assignment::NO_SLOT_ERROR_M;
 use nalgebra::Vector3;
 use swarm_core::scenario::{Geofence, Scenario};
 use swarm_core::vehicle::MultirotorParams;
@@ -86,6 +87,16 @@ pub struct CommandLimits {
     pub min_duration_s: f64,
     pub max_duration_s: f64,
     pub max_start_s: f64,
+}
+
+/// A slot error, m: within the flight volume's diagonal, or exactly the
+/// formation's "no slot" sentinel ([`NO_SLOT_ERROR_M`]) that a robot
+/// publishes before it has claimed one.
+fn slot_error(field: &str, x: f64, diagonal_m: f64) -> Checked {
+    if x == NO_SLOT_ERROR_M {
+        return Ok(());
+    }
+    bounded(field, &[x], diagonal_m)
 }
 
 fn refuse<T>(class: RejectClass, reason: String) -> Result<T, Refusal> {
@@ -537,11 +548,7 @@ impl CommandLimits {
             &m.center_acceleration,
             10.0 * self.max_thrust_accel_m_s2,
         )?;
-        bounded(
-            "neighbour.slot_error_m",
-            &[m.slot_error_m],
-            fence.diagonal_m(),
-        )?;
+        slot_error("neighbour.slot_error_m", m.slot_error_m, fence.diagonal_m())?;
         for e in &m.occupied {
             near("neighbour.occupied.p", e.p)?;
             within("neighbour.occupied.age_s", e.age_s, 0.0, self.max_start_s)?;
@@ -551,11 +558,7 @@ impl CommandLimits {
                 0.0,
                 self.max_start_s,
             )?;
-            bounded(
-                "neighbour.occupied.error_m",
-                &[e.error_m],
-                fence.diagonal_m(),
-            )?;
+            slot_error("neighbour.occupied.error_m", e.error_m, fence.diagonal_m())?;
         }
         Ok(())
     }

@@ -133,8 +133,18 @@ mod tests {
         // T = 15/8 · d_max / v_max = 15/8 · 1 / 2
         assert!((r.duration_s - 15.0 / 16.0).abs() < 1e-12);
         assert!((r.min_separation_m - 2.0).abs() < 1e-12);
-        assert_eq!(r.closest_pair, Some([0, 1]));
+        // 2 m apart is above 2R = 0.2 m: no pair to name
+        assert_eq!(r.closest_pair, None);
         assert!(r.safe && r.certified);
+        // 5 cm apart is below 2R: the pair is named
+        let close = req(
+            vec![vec![0.0, 0.0, 1.0], vec![2.0, 0.0, 1.0]],
+            vec![vec![1.0, 0.0, 1.0], vec![1.05, 0.0, 1.0]],
+            0.1,
+        );
+        let r = answer(&close, &QueryConfig::default()).unwrap();
+        assert!(r.min_separation_m < 0.2, "{}", r.min_separation_m);
+        assert_eq!(r.closest_pair, Some([0, 1]));
     }
 
     #[test]

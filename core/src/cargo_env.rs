@@ -48,10 +48,21 @@ mod tests {
 
     #[test]
     fn package_variables_are_removed_and_cargo_settings_kept() {
-        for name in ["CARGO_PKG_NAME", "CARGO_MANIFEST_DIR", "OUT_DIR", "CARGO_BIN_EXE_swarm"] {
+        for name in [
+            "CARGO_PKG_NAME",
+            "CARGO_MANIFEST_DIR",
+            "OUT_DIR",
+            "CARGO_BIN_EXE_swarm",
+        ] {
             assert!(is_inherited_package_variable(name), "{name}");
         }
-        for name in ["CARGO", "CARGO_HOME", "CARGO_TARGET_DIR", "PATH", "RUST_LOG"] {
+        for name in [
+            "CARGO",
+            "CARGO_HOME",
+            "CARGO_TARGET_DIR",
+            "PATH",
+            "RUST_LOG",
+        ] {
             assert!(!is_inherited_package_variable(name), "{name}");
         }
     }

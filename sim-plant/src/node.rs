@@ -74,7 +74,6 @@ async fn pace(rate: Rate, run_wall_start: Instant, t: f64) {
     }
 }
 
-
 enum Input {
     Actuators(String, Vec<u8>),
     /// A payload on `key` of this many bytes, too large to be looked at.
@@ -867,4 +866,3 @@ fn percentiles(v: &mut [f64]) -> Option<swarm_proto::plant::Percentiles> {
 fn finite(x: f64) -> Option<f64> {
     x.is_finite().then_some(x)
 }
-

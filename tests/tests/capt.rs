@@ -160,7 +160,11 @@ fn capt_query_answers_refuses_with_reasons_and_serves_concurrently() {
         serde_json::json!({"starts": cloud(n, 1), "goals": cloud(n, 2), "radius": 0.001, "v_max": 1.0}),
     );
     let out = c.query(&big);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let a: Vec<u64> = r["assignment"]
         .as_array()
@@ -195,7 +199,11 @@ fn solves_in_progress(c: &Coordinator) -> u64 {
         .swarm(&["query", "health", "--timeout", "2"])
         .output()
         .expect("running swarm query health");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let h: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     h["solves_in_progress"]
         .as_u64()
@@ -212,7 +220,14 @@ fn solves_in_progress(c: &Coordinator) -> u64 {
 fn small_query_is_answered_while_a_big_solve_runs(dir: &Path, small: &Path) {
     let c = Coordinator::start(
         "captbig",
-        &["--max-robots", "200000", "--max-goals", "200000", "--max-payload-bytes", "64000000"],
+        &[
+            "--max-robots",
+            "200000",
+            "--max-goals",
+            "200000",
+            "--max-payload-bytes",
+            "64000000",
+        ],
     );
     let mut n = 20_000;
     loop {
@@ -222,7 +237,14 @@ fn small_query_is_answered_while_a_big_solve_runs(dir: &Path, small: &Path) {
             serde_json::json!({"starts": cloud(n, 11), "goals": cloud(n, 12), "radius": 0.0001}),
         );
         let mut big_child = c
-            .swarm(&["query", "capt", "--request", &big.display().to_string(), "--timeout", "600"])
+            .swarm(&[
+                "query",
+                "capt",
+                "--request",
+                &big.display().to_string(),
+                "--timeout",
+                "600",
+            ])
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
@@ -236,17 +258,26 @@ fn small_query_is_answered_while_a_big_solve_runs(dir: &Path, small: &Path) {
             }
             std::thread::sleep(Duration::from_millis(20));
         }
-        let overlapped = seen_running && {
-            let t0 = Instant::now();
-            let out = c.query(small);
-            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-            let small_s = t0.elapsed().as_secs_f64();
-            let still = solves_in_progress(&c) >= 1 && big_child.try_wait().unwrap().is_none();
-            eprintln!("{n} robots solving: small query answered in {small_s:.3} s, big still running: {still}");
-            still
-        };
+        let overlapped = seen_running
+            && {
+                let t0 = Instant::now();
+                let out = c.query(small);
+                assert!(
+                    out.status.success(),
+                    "{}",
+                    String::from_utf8_lossy(&out.stderr)
+                );
+                let small_s = t0.elapsed().as_secs_f64();
+                let still = solves_in_progress(&c) >= 1 && big_child.try_wait().unwrap().is_none();
+                eprintln!("{n} robots solving: small query answered in {small_s:.3} s, big still running: {still}");
+                still
+            };
         let out = big_child.wait_with_output().unwrap();
-        assert!(out.status.success(), "{n} robots: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{n} robots: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         if overlapped {
             return;
         }
@@ -270,7 +301,8 @@ fn python_with_requirements() -> Result<PathBuf> {
     let python = venv.join("bin/python");
     let marker = venv.join("requirements.ok");
     let req = workspace().join("docs/examples/requirements.txt");
-    let wanted = std::fs::read_to_string(&req).with_context(|| format!("reading {}", req.display()))?;
+    let wanted =
+        std::fs::read_to_string(&req).with_context(|| format!("reading {}", req.display()))?;
     if std::fs::read_to_string(&marker).ok().as_deref() == Some(wanted.as_str()) {
         return Ok(python);
     }
@@ -290,7 +322,14 @@ fn python_with_requirements() -> Result<PathBuf> {
         String::from_utf8_lossy(&made.stderr)
     );
     let installed = Command::new(&python)
-        .args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check", "-r"])
+        .args([
+            "-m",
+            "pip",
+            "install",
+            "--quiet",
+            "--disable-pip-version-check",
+            "-r",
+        ])
         .arg(&req)
         .output()
         .context("running pip in the venv")?;

@@ -2,8 +2,13 @@
 //! (CONTRACT "Pacing and clocks": a 10 s scenario takes 10 s at `1.0`,
 //! ±2 %), and the pace does not change what is simulated.
 
+use std::sync::Mutex;
 use std::time::Instant;
 use swarm_tests::*;
+
+/// The paced runs measure wall time: one at a time, never beside each
+/// other (the test harness runs a file's tests in parallel).
+static WALL_CLOCK: Mutex<()> = Mutex::new(());
 
 fn f(v: &serde_json::Value) -> f64 {
     v.as_f64().unwrap_or(f64::NAN)
@@ -25,6 +30,7 @@ fn hover_5s(tag: &str) -> std::path::PathBuf {
 
 #[test]
 fn rate_one_takes_the_scenario_duration_of_wall_time() {
+    let _alone = WALL_CLOCK.lock().unwrap_or_else(|e| e.into_inner());
     let scenario = hover_5s("pace1");
     let started = Instant::now();
     let run = swarm_up(&scenario, "pace1", &["--rate", "1.0", "--no-coordinator"]).unwrap();
@@ -35,19 +41,26 @@ fn rate_one_takes_the_scenario_duration_of_wall_time() {
         "--rate 1.0: sim {sim:.3} s, wall {wall:.3} s (first tick to last), rtf {:.4}, process {outer_s:.2} s",
         f(&s["realtime_factor"])
     );
-    assert!((sim - 5.0).abs() < 1e-6, "simulated {sim} s of a 5 s scenario");
+    assert!(
+        (sim - 5.0).abs() < 1e-6,
+        "simulated {sim} s of a 5 s scenario"
+    );
     assert!(
         (wall - 5.0).abs() <= 0.02 * 5.0,
         "--rate 1.0 took {wall:.3} s of wall time for 5 s (±2 %)"
     );
     // the summary's wall time is inside the process's own
-    assert!(outer_s >= wall, "process {outer_s} s < summary wall {wall} s");
+    assert!(
+        outer_s >= wall,
+        "process {outer_s} s < summary wall {wall} s"
+    );
     assert_eq!(s["missed_ticks"], 0, "{s}");
     assert_eq!(s["ok"], true, "{s}");
 }
 
 #[test]
 fn rate_two_takes_half_and_the_pace_does_not_change_the_run() {
+    let _alone = WALL_CLOCK.lock().unwrap_or_else(|e| e.into_inner());
     let scenario = hover_5s("pace2");
     let paced = swarm_up(&scenario, "pace2", &["--rate", "2.0", "--no-coordinator"]).unwrap();
     let wall = f(&paced.summary["wall_time_s"]);
@@ -61,17 +74,24 @@ fn rate_two_takes_half_and_the_pace_does_not_change_the_run() {
     let a = std::fs::read(paced.dir.join("telemetry.csv")).unwrap();
     let b = std::fs::read(fast.dir.join("telemetry.csv")).unwrap();
     assert!(a.len() > 1000, "telemetry too short");
-    assert!(a == b, "telemetry differs between --rate 2.0 and --rate max");
+    assert!(
+        a == b,
+        "telemetry differs between --rate 2.0 and --rate max"
+    );
 }
 
 #[test]
 fn an_absurd_rate_is_refused_with_its_reason() {
+    let _alone = WALL_CLOCK.lock().unwrap_or_else(|e| e.into_inner());
     let scenario = hover_5s("paceabs");
     for bad in ["0", "-1", "1e300", "nan"] {
         let err = match swarm_up(&scenario, "paceabs", &["--rate", bad, "--no-coordinator"]) {
             Ok(run) => panic!("--rate {bad} accepted: {}", run.summary),
             Err(e) => format!("{e:#}"),
         };
-        assert!(err.contains("--rate"), "--rate {bad}: the error does not name the flag:\n{err}");
+        assert!(
+            err.contains("--rate"),
+            "--rate {bad}: the error does not name the flag:\n{err}"
+        );
     }
 }

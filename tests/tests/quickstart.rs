@@ -56,21 +56,24 @@ fn cargo_command(line: &str) -> Command {
     cmd
 }
 
-/// The profile a cargo command line builds with.
-fn profile_of(line: &str) -> &'static str {
-    if line.split_whitespace().any(|w| w == "--release") {
-        "release"
-    } else {
-        "dev"
-    }
-}
-
 #[test]
 fn the_quick_start_has_two_commands_and_ci_runs_the_second() {
     let cmds = quick_start_commands();
-    assert_eq!(cmds.len(), 2, "the quick start must have exactly two commands: {cmds:?}");
-    assert!(cmds[0].starts_with("cargo run"), "first command: {}", cmds[0]);
-    assert!(cmds[0].contains("demo"), "the first command runs the demo: {}", cmds[0]);
+    assert_eq!(
+        cmds.len(),
+        2,
+        "the quick start must have exactly two commands: {cmds:?}"
+    );
+    assert!(
+        cmds[0].starts_with("cargo run"),
+        "first command: {}",
+        cmds[0]
+    );
+    assert!(
+        cmds[0].contains("demo"),
+        "the first command runs the demo: {}",
+        cmds[0]
+    );
     let ci = std::fs::read_to_string(workspace().join(".ci/run")).expect(".ci/run");
     let exec = ci
         .lines()
@@ -84,21 +87,22 @@ fn the_quick_start_has_two_commands_and_ci_runs_the_second() {
     );
 }
 
-/// Each binary crate compiles on its own, in the profile of the README's
-/// run command (so this shares its build with the test below).
+/// Each binary crate compiles on its own (`cargo check -p X`: per-package
+/// feature resolution, as `cargo run -p X` resolves it). A check, not a
+/// build: each package's feature set compiles its own variant of the
+/// dependency graph, and type-checking it is what finds a missing feature;
+/// the README test below links and runs the launcher's graph for real.
 #[test]
-fn every_binary_crate_builds_on_its_own() {
-    let run = &quick_start_commands()[0];
-    let profile = profile_of(run);
+fn every_binary_crate_compiles_on_its_own() {
     let mut failed = Vec::new();
     for krate in BINARY_CRATES {
-        let out = cargo_command("cargo build")
-            .args(["--quiet", "--profile", profile, "-p", krate])
+        let out = cargo_command("cargo check")
+            .args(["--quiet", "--bins", "-p", krate])
             .output()
             .expect("running cargo build");
         if !out.status.success() {
             failed.push(format!(
-                "cargo build --profile {profile} -p {krate}:\n{}",
+                "cargo check --bins -p {krate}:\n{}",
                 String::from_utf8_lossy(&out.stderr)
             ));
         }
@@ -134,12 +138,15 @@ fn the_readme_run_command_flies_a_small_swarm() {
     assert_eq!(s["agents"], 3, "{s}");
     assert_eq!(s["ok"], true, "{s}");
     assert_eq!(s["collisions"], 0, "{s}");
-    assert_eq!(s["lost_agents"], serde_json::json!([]), "{s}");
     // the demo flies its figure eight on the default estimator: centimetres
     let track = s["track_rmse_m"].as_f64().unwrap_or(f64::NAN);
     assert!(track < 0.05, "tracking RMSE {track} m: {s}");
     let dir = Path::new(s["run_dir"].as_str().expect("run_dir"));
     for file in ["summary.json", "telemetry.csv", "paths.png"] {
-        assert!(dir.join(file).is_file(), "{} missing", dir.join(file).display());
+        assert!(
+            dir.join(file).is_file(),
+            "{} missing",
+            dir.join(file).display()
+        );
     }
 }

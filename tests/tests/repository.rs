@@ -52,10 +52,22 @@ fn forbidden() -> Vec<(String, &'static str)> {
     let up = "..";
     vec![
         (format!("{up}/shared"), "a link outside the repository"),
-        (format!("shared/{}", "seeds"), "a path to internal source notes"),
-        (format!("/{}/", "work"), "an absolute path of a development machine"),
-        (format!("/{}/", "home"), "an absolute path of a development machine"),
-        (format!("/{}/", "Users"), "an absolute path of a development machine"),
+        (
+            format!("shared/{}", "seeds"),
+            "a path to internal source notes",
+        ),
+        (
+            format!("/{}/", "work"),
+            "an absolute path of a development machine",
+        ),
+        (
+            format!("/{}/", "home"),
+            "an absolute path of a development machine",
+        ),
+        (
+            format!("/{}/", "Users"),
+            "an absolute path of a development machine",
+        ),
         (format!("the {}'s", "seed"), "internal source notes"),
         (format!("the {}", "brief"), "internal planning documents"),
     ]
@@ -77,8 +89,7 @@ fn names_a_tracker_issue(line: &str) -> bool {
             while bytes.get(j) == Some(&b' ') || bytes.get(j) == Some(&b'#') {
                 j += 1;
             }
-            if before_ok && j > start + word.len() && bytes.get(j).is_some_and(u8::is_ascii_digit)
-            {
+            if before_ok && j > start + word.len() && bytes.get(j).is_some_and(u8::is_ascii_digit) {
                 return true;
             }
             from = start + word.len();
@@ -89,11 +100,19 @@ fn names_a_tracker_issue(line: &str) -> bool {
 
 #[test]
 fn the_tracker_pattern_matches_what_it_should() {
-    assert!(names_a_tracker_issue("Formations (issue 6)"));
-    assert!(names_a_tracker_issue("see Issue #12 for this"));
-    assert!(names_a_tracker_issue("issues 4 and 5"));
-    assert!(!names_a_tracker_issue("a known issue: 6 robots"));
-    assert!(!names_a_tracker_issue("tissue 5"));
+    // built from pieces, so that this file does not match itself
+    let (issue, task) = ("issue", "task");
+    assert!(names_a_tracker_issue(&format!("Formations ({issue} 6)")));
+    assert!(names_a_tracker_issue(&format!(
+        "see {} #12 for this",
+        "Issue"
+    )));
+    assert!(names_a_tracker_issue(&format!("{issue}s 4 and 5")));
+    assert!(names_a_tracker_issue(&format!("{task} 3 of the list")));
+    assert!(!names_a_tracker_issue(&format!(
+        "a known {issue}: 6 robots"
+    )));
+    assert!(!names_a_tracker_issue(&format!("t{issue} 5")));
     assert!(!names_a_tracker_issue("the seeds 1-3"));
 }
 
@@ -101,7 +120,12 @@ fn the_tracker_pattern_matches_what_it_should() {
 fn no_shipped_file_points_outside_the_repository() {
     let root = workspace().canonicalize().expect("workspace root");
     let files = tracked_files(&root);
-    assert!(files.len() > 50, "only {} files found under {}", files.len(), root.display());
+    assert!(
+        files.len() > 50,
+        "only {} files found under {}",
+        files.len(),
+        root.display()
+    );
     let forbidden = forbidden();
     let mut found = Vec::new();
     for f in &files {

@@ -423,6 +423,14 @@ fn neighbour_messages_are_checked_for_values_and_time() {
     let l = limits();
     assert_eq!(l.check_neighbour(&neighbour(), Some(5.0)), Ok(()));
     assert_eq!(l.check_neighbour(&neighbour(), None), Ok(()));
+    // what a robot publishes before it has claimed a slot
+    let unclaimed = NeighbourState {
+        slot: None,
+        slot_error_m: crate::formation::assignment::NO_SLOT_ERROR_M,
+        occupied: vec![],
+        ..neighbour()
+    };
+    assert_eq!(l.check_neighbour(&unclaimed, Some(5.0)), Ok(()));
     let with = |f: &dyn Fn(&mut NeighbourState), now: Option<f64>| {
         let mut m = neighbour();
         f(&mut m);
@@ -439,6 +447,10 @@ fn neighbour_messages_are_checked_for_values_and_time() {
     assert_eq!(with(&|m| m.t = -1.0, None), RejectClass::OutOfRange);
     assert_eq!(
         with(&|m| m.center_offset[2] = 1e300, None),
+        RejectClass::OutOfRange
+    );
+    assert_eq!(
+        with(&|m| m.slot_error_m = 1e300, None),
         RejectClass::OutOfRange
     );
     assert_eq!(
