@@ -35,6 +35,8 @@ const AGENTS: u32 = 12;
 const FLOOD_S: f64 = 20.0;
 /// Target rate of the flood, messages/s (the acceptance bound is 10,000).
 const TARGET_RATE: f64 = 12_000.0;
+/// Sender threads of the flood.
+const FLOOD_THREADS: usize = 4;
 /// The flood starts once the formation was commanded (at 3 s), sim s.
 const FLOOD_FROM_SIM_S: f64 = 3.5;
 /// Simulation time of the shortened scenario, s (circle at 3 s, hexagon at 18 s).
@@ -586,26 +588,50 @@ fn flood(net: &Net, done: &AtomicBool) -> Sent {
     for m in &huge {
         send(&session, m, &mut sent);
     }
-    let mut i = 0usize;
-    let mut next_bulk = 1.0;
     let running = || {
         !done.load(Ordering::Acquire)
             && f64::from_bits(sim_t.load(Ordering::Acquire)) < FLOOD_UNTIL_SIM_S
     };
-    while start.elapsed().as_secs_f64() < FLOOD_S && running() {
-        for _ in 0..50 {
-            send(&session, &small[i % small.len()], &mut sent);
-            i += 1;
-        }
-        let el = start.elapsed().as_secs_f64();
-        if el > next_bulk {
-            // the mid-sized ones (20,000 segments, 5000 waypoints) once a second
-            next_bulk += 1.0;
-            send(&session, &huge[2], &mut sent);
-            send(&session, &huge[3], &mut sent);
-        }
-        if sent.total as f64 > TARGET_RATE * el {
-            std::thread::sleep(Duration::from_micros(500));
+    // several sender threads on the one session: a blocking put waits for
+    // its message to be queued, so one thread alone cannot reach the rate
+    let per_thread_rate = TARGET_RATE / FLOOD_THREADS as f64;
+    let parts: Vec<Sent> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..FLOOD_THREADS)
+            .map(|k| {
+                let (session, small, huge, running) = (&session, &small, &huge, &running);
+                scope.spawn(move || {
+                    let mut mine = Sent::default();
+                    let mut i = k * 7;
+                    let mut next_bulk = 1.0;
+                    while start.elapsed().as_secs_f64() < FLOOD_S && running() {
+                        for _ in 0..50 {
+                            send(session, &small[i % small.len()], &mut mine);
+                            i += 1;
+                        }
+                        let el = start.elapsed().as_secs_f64();
+                        if k == 0 && el > next_bulk {
+                            // the mid-sized ones (20,000 segments, 5000 waypoints) once a second
+                            next_bulk += 1.0;
+                            send(session, &huge[2], &mut mine);
+                            send(session, &huge[3], &mut mine);
+                        }
+                        if mine.total as f64 > per_thread_rate * el {
+                            std::thread::sleep(Duration::from_micros(500));
+                        }
+                    }
+                    mine
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("flood thread"))
+            .collect()
+    });
+    for part in parts {
+        sent.total += part.total;
+        for (to, n) in part.to {
+            *sent.to.entry(to).or_insert(0) += n;
         }
     }
     sent.wall_s = start.elapsed().as_secs_f64();

@@ -59,15 +59,16 @@ fn rate_one_takes_the_scenario_duration_of_wall_time() {
 }
 
 #[test]
-fn rate_two_takes_half_and_the_pace_does_not_change_the_run() {
+fn rate_half_takes_twice_and_the_pace_does_not_change_the_run() {
     let _alone = WALL_CLOCK.lock().unwrap_or_else(|e| e.into_inner());
-    let scenario = hover_5s("pace2");
-    let paced = swarm_up(&scenario, "pace2", &["--rate", "2.0", "--no-coordinator"]).unwrap();
+    // slower than real time, so that the pace, not the machine, sets it
+    let scenario = hover_5s("pace05");
+    let paced = swarm_up(&scenario, "pace05", &["--rate", "0.5", "--no-coordinator"]).unwrap();
     let wall = f(&paced.summary["wall_time_s"]);
-    eprintln!("--rate 2.0: wall {wall:.3} s for 5 s");
+    eprintln!("--rate 0.5: wall {wall:.3} s for 5 s");
     assert!(
-        (wall - 2.5).abs() <= 0.02 * 2.5,
-        "--rate 2.0 took {wall:.3} s of wall time for 5 s (2.5 s ±2 %)"
+        (wall - 10.0).abs() <= 0.02 * 10.0,
+        "--rate 0.5 took {wall:.3} s of wall time for 5 s (10 s ±2 %)"
     );
     // lockstep: the same seed gives the same telemetry at any pace
     let fast = swarm_up(&scenario, "pacemax", &["--rate", "max", "--no-coordinator"]).unwrap();
@@ -76,7 +77,7 @@ fn rate_two_takes_half_and_the_pace_does_not_change_the_run() {
     assert!(a.len() > 1000, "telemetry too short");
     assert!(
         a == b,
-        "telemetry differs between --rate 2.0 and --rate max"
+        "telemetry differs between --rate 0.5 and --rate max"
     );
 }
 
