@@ -439,7 +439,7 @@ impl CommandLimits {
                 self.inside(&field, f.p.into())?;
                 self.speed(&field, f.v.norm())?;
                 let thrust = (f.a + Vector3::new(0.0, 0.0, G_M_S2)).norm();
-                if !(thrust <= self.max_thrust_accel_m_s2 * (1.0 + TOL)) {
+                if thrust.is_nan() || thrust > self.max_thrust_accel_m_s2 * (1.0 + TOL) {
                     return refuse(
                         RejectClass::VehicleLimit,
                         format!(

@@ -439,12 +439,12 @@ pub fn min_separation(starts: &[[f64; 3]], targets: &[[f64; 3]]) -> f64 {
         // same or adjacent cells (box sides <= `side`).
         let size = side + best;
         let mut cells_per_axis: f64 = 0.0;
-        for i in 0..n {
+        for h in hi.iter().take(n) {
             for a in 0..3 {
-                cells_per_axis = cells_per_axis.max((hi[i][a] - origin[a]) / size);
+                cells_per_axis = cells_per_axis.max((h[a] - origin[a]) / size);
             }
         }
-        if !(cells_per_axis < MAX_CELLS_PER_AXIS) {
+        if cells_per_axis.is_nan() || cells_per_axis >= MAX_CELLS_PER_AXIS {
             // Extreme spreads (far-apart groups with tiny gaps): cell
             // indices would lose integer precision.
             return min_separation_sweep(starts, targets, best);
@@ -481,8 +481,8 @@ pub fn min_separation(starts: &[[f64; 3]], targets: &[[f64; 3]]) -> f64 {
                 while *t < n && key(*t) <= last {
                     *t += 1;
                 }
-                for q in (*f).max(p + 1)..*t {
-                    let j = order[q] as usize;
+                for &oj in &order[(*f).max(p + 1)..*t] {
+                    let j = oj as usize;
                     let mut gap2 = 0.0;
                     for a in 0..3 {
                         let g = (lo[j][a] - hi[i][a]).max(lo[i][a] - hi[j][a]).max(0.0);

@@ -174,6 +174,7 @@ impl std::error::Error for Refused {}
 /// Check a plan (agent `ids`, their `starts` and assigned `goals`, in the
 /// same order) against `2R`: the closest pair along the synchronised
 /// straight lines must stay at least `2·radius_m` apart.
+#[allow(clippy::result_large_err)] // rare, and it carries the whole pair to the operator
 pub fn check_separation(
     ids: &[AgentId],
     starts: &[[f64; 3]],

@@ -469,70 +469,6 @@ pub fn lockstep_table(rows: &[SizeRow]) -> String {
     table
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn spread_is_median_min_max_and_refuses_empty_or_non_finite() {
-        let s = Spread::of(&[3.0, 1.0, 2.0]).unwrap();
-        assert_eq!((s.median, s.min, s.max), (2.0, 1.0, 3.0));
-        let s = Spread::of(&[4.0, 1.0, 2.0, 10.0]).unwrap();
-        assert_eq!((s.median, s.min, s.max), (3.0, 1.0, 10.0));
-        assert!(Spread::of(&[]).is_none());
-        assert!(Spread::of(&[1.0, f64::NAN]).is_none());
-    }
-
-    #[test]
-    fn size_row_holds_the_medians_in_the_contract_fields() {
-        let rep = |rtf: f64, p50: f64, missed: u64| Repetition {
-            sim_time_s: 5.0,
-            wall_time_s: 5.0 / rtf,
-            realtime_factor: rtf,
-            p50_us: p50,
-            p99_us: 2.0 * p50,
-            bare_p50_us: 100.0,
-            bare_p99_us: 300.0,
-            missed_ticks: missed,
-        };
-        let row = SizeRow::of(
-            32,
-            5.0,
-            &[
-                rep(0.7, 2000.0, 0),
-                rep(0.5, 2600.0, 2),
-                rep(0.9, 1800.0, 0),
-            ],
-        )
-        .unwrap();
-        assert_eq!(row.realtime_factor, 0.7);
-        assert_eq!(
-            (row.realtime_factor_min, row.realtime_factor_max),
-            (0.5, 0.9)
-        );
-        assert_eq!(row.p50_us, 2000.0);
-        assert_eq!(row.p99_us, 4000.0);
-        assert_eq!((row.missed_ticks, row.missed_ticks_max), (0.0, 2.0));
-        let v = serde_json::to_value(&row).unwrap();
-        for k in [
-            "agents",
-            "realtime_factor",
-            "p50_us",
-            "p99_us",
-            "bare_p50_us",
-            "bare_p99_us",
-            "missed_ticks",
-        ] {
-            assert!(v.get(k).is_some(), "{k} missing: {v}");
-        }
-        assert!(
-            row.markdown().contains("0.70 (0.50–0.90)"),
-            "{}",
-            row.markdown()
-        );
-    }
-}
-
 /// `swarm bench capt-query`: the CAPT query round trip through Zenoh to a
 /// coordinator child on loopback, beside the same solve in this process, on
 /// `M = N` uniform random points in the unit cube (the instances of
@@ -630,4 +566,68 @@ pub async fn capt_query(sizes: &[usize], reps: usize) -> Result<String> {
     fleet.shutdown(Duration::from_secs(3)).await;
     result?;
     Ok(table)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spread_is_median_min_max_and_refuses_empty_or_non_finite() {
+        let s = Spread::of(&[3.0, 1.0, 2.0]).unwrap();
+        assert_eq!((s.median, s.min, s.max), (2.0, 1.0, 3.0));
+        let s = Spread::of(&[4.0, 1.0, 2.0, 10.0]).unwrap();
+        assert_eq!((s.median, s.min, s.max), (3.0, 1.0, 10.0));
+        assert!(Spread::of(&[]).is_none());
+        assert!(Spread::of(&[1.0, f64::NAN]).is_none());
+    }
+
+    #[test]
+    fn size_row_holds_the_medians_in_the_contract_fields() {
+        let rep = |rtf: f64, p50: f64, missed: u64| Repetition {
+            sim_time_s: 5.0,
+            wall_time_s: 5.0 / rtf,
+            realtime_factor: rtf,
+            p50_us: p50,
+            p99_us: 2.0 * p50,
+            bare_p50_us: 100.0,
+            bare_p99_us: 300.0,
+            missed_ticks: missed,
+        };
+        let row = SizeRow::of(
+            32,
+            5.0,
+            &[
+                rep(0.7, 2000.0, 0),
+                rep(0.5, 2600.0, 2),
+                rep(0.9, 1800.0, 0),
+            ],
+        )
+        .unwrap();
+        assert_eq!(row.realtime_factor, 0.7);
+        assert_eq!(
+            (row.realtime_factor_min, row.realtime_factor_max),
+            (0.5, 0.9)
+        );
+        assert_eq!(row.p50_us, 2000.0);
+        assert_eq!(row.p99_us, 4000.0);
+        assert_eq!((row.missed_ticks, row.missed_ticks_max), (0.0, 2.0));
+        let v = serde_json::to_value(&row).unwrap();
+        for k in [
+            "agents",
+            "realtime_factor",
+            "p50_us",
+            "p99_us",
+            "bare_p50_us",
+            "bare_p99_us",
+            "missed_ticks",
+        ] {
+            assert!(v.get(k).is_some(), "{k} missing: {v}");
+        }
+        assert!(
+            row.markdown().contains("0.70 (0.50–0.90)"),
+            "{}",
+            row.markdown()
+        );
+    }
 }

@@ -541,6 +541,11 @@ impl Telemetry {
 /// what failed, so that the e2e tests and the unit tests below use the same
 /// rule.
 pub mod commanded {
+    /// `x <= tol`, false for NaN (a measure that is not a number never passes).
+    fn within(x: f64, tol: f64) -> bool {
+        x <= tol
+    }
+
     use super::Row;
     use anyhow::{anyhow, Result};
     use std::f64::consts::TAU;
@@ -659,7 +664,7 @@ pub mod commanded {
             if self.n < min_rows {
                 return Err(format!("{} rows, need {min_rows}", self.n));
             }
-            if !(self.rms_m <= tol_m) {
+            if !within(self.rms_m, tol_m) {
                 return Err(format!(
                     "RMS distance to the commanded point {:.4} m > {tol_m} m",
                     self.rms_m
@@ -726,14 +731,14 @@ pub mod commanded {
             if self.n < min_rows {
                 return Err(format!("{} rows, need {min_rows}", self.n));
             }
-            if !(self.radial_rms_m <= tol_m) {
+            if !within(self.radial_rms_m, tol_m) {
                 return Err(format!("radial RMS {:.4} m > {tol_m} m", self.radial_rms_m));
             }
-            if !(self.height_rms_m <= tol_m) {
+            if !within(self.height_rms_m, tol_m) {
                 return Err(format!("height RMS {:.4} m > {tol_m} m", self.height_rms_m));
             }
             let phase_tol = 2.0 * tol_m / r;
-            if !((self.swept_rad - self.commanded_swept_rad).abs() <= phase_tol) {
+            if !within((self.swept_rad - self.commanded_swept_rad).abs(), phase_tol) {
                 return Err(format!(
                     "swept {:.3} rad about the centre, commanded {:.3} rad (± {phase_tol:.3})",
                     self.swept_rad, self.commanded_swept_rad
@@ -806,7 +811,7 @@ pub mod commanded {
             if self.n < min_rows {
                 return Err(format!("{} rows, need {min_rows}", self.n));
             }
-            if !(self.rms_m <= tol_m) {
+            if !within(self.rms_m, tol_m) {
                 return Err(format!(
                     "RMS distance to the commanded figure eight {:.4} m > {tol_m} m",
                     self.rms_m
@@ -858,7 +863,7 @@ pub mod commanded {
         for (k, p) in passes.iter().enumerate() {
             match p {
                 None => return Err(format!("waypoint {k}: no rows left to pass it")),
-                Some((d, t)) if !(*d <= tol_m) => {
+                Some((d, t)) if !within(*d, tol_m) => {
                     return Err(format!(
                         "waypoint {k}: closest approach {d:.4} m at {t:.2} s > {tol_m} m"
                     ))

@@ -12,16 +12,16 @@
 //!
 //! # Use: an equivalent, easier square assignment
 //!
-//! For `M = N` every goal is used, so `Σ_i |s_i - g_φ(i)|² = Σ|s|² + Σ|g|²
-//! - 2 Σ_i s_i·g_φ(i)` and only the cross term depends on `φ`. For any
+//! For `M = N` every goal is used, so `Σ_i |s_i - g_φ(i)|² = Σ|s|² + Σ|g|² −
+//! 2 Σ_i s_i·g_φ(i)` and only the cross term depends on `φ`. For any
 //! invertible symmetric `B`, `(B s)·(B⁻¹ g) = s·g`, and translating either
 //! cloud adds a constant: the problem on `s'_i = B (s_i - m_s)`,
 //! `g'_j = B⁻¹ (g_j - m_g)` has **the same optimal assignments**, and its
 //! costs are `c'_ij = c_ij + α_i + β_j` (so reduced costs, and with them the
 //! dual certificate, carry over with duals shifted by `α`, `β`). With
 //! `B = A^{1/2}` a formation change `g = A s + t` (any stretch or shrink
-//! along rotated axes, with a translation) becomes `g' = s'`: the goals are
-//! the starts, every robot's optimal goal is its nearest one, and the sparse
+//! along rotated axes, with a translation) becomes `g' = s'`: the goals
+//! are the starts, every robot's optimal goal is its nearest one, and the sparse
 //! nearest-candidate solver needs no long-range dual adjustment. Other
 //! clouds get the best such affine alignment their first two moments give.
 
