@@ -481,7 +481,9 @@ pub fn min_separation(starts: &[[f64; 3]], targets: &[[f64; 3]]) -> f64 {
                 while *t < n && key(*t) <= last {
                     *t += 1;
                 }
-                for &oj in &order[(*f).max(p + 1)..*t] {
+                // an empty range when the window starts past its end
+                let window = (*f).max(p + 1)..*t;
+                for &oj in order.get(window).unwrap_or(&[]) {
                     let j = oj as usize;
                     let mut gap2 = 0.0;
                     for a in 0..3 {
