@@ -689,6 +689,38 @@ pub mod commanded {
         pub commanded_swept_rad: f64,
     }
 
+    /// The first `circle` step of agent `id` in the scenario file, fitted
+    /// on the flown rows of `tel` (mode `track`) from 1 s after its entry
+    /// ramp to the start of its exit ramp: the check, the commanded radius
+    /// (m) and the window (s).
+    pub fn flown_circle(
+        sc: &Scenario,
+        tel: &super::Telemetry,
+        id: u32,
+    ) -> Result<(CircleCheck, f64, (f64, f64))> {
+        let st = step(sc, id, |a| matches!(a, MissionAction::Circle { .. }))?;
+        let MissionAction::Circle {
+            center_m,
+            radius_m,
+            period_s,
+            laps,
+            ramp_s,
+            relative,
+        } = st.action
+        else {
+            unreachable!("step() returned a circle step")
+        };
+        let c = resolve(start(sc, id)?, center_m, relative);
+        let window = (st.at_s + ramp_s + 1.0, st.at_s + laps * period_s);
+        let k = circle(
+            &tel.window(id, window, Some("track")),
+            c,
+            radius_m,
+            period_s,
+        );
+        Ok((k, radius_m, window))
+    }
+
     pub fn circle(rows: &[&Row], c: [f64; 3], r: f64, period_s: f64) -> CircleCheck {
         let radial: Vec<f64> = rows
             .iter()

@@ -132,23 +132,8 @@ fn circle_rms(run: &Run) -> f64 {
 /// from 1 s after the entry ramp to the start of the exit ramp.
 fn check_flown_circle(run: &Run, scenario: &std::path::Path, tol_m: f64) {
     let sc = commanded::load(scenario).unwrap();
-    let st = commanded::step(&sc, 0, |a| matches!(a, MissionAction::Circle { .. })).unwrap();
-    let MissionAction::Circle {
-        center_m,
-        radius_m,
-        period_s,
-        laps,
-        ramp_s,
-        relative,
-    } = st.action
-    else {
-        unreachable!()
-    };
-    let c = commanded::resolve(commanded::start(&sc, 0).unwrap(), center_m, relative);
     let tel = run.telemetry().unwrap();
-    let window = (st.at_s + ramp_s + 1.0, st.at_s + laps * period_s);
-    let rows = tel.window(0, window, Some("track"));
-    let k = commanded::circle(&rows, c, radius_m, period_s);
+    let (k, radius_m, window) = commanded::flown_circle(&sc, &tel, 0).unwrap();
     eprintln!(
         "circle flown vs commanded ({:.1}–{:.1} s): radial RMS {:.2} mm (max {:.2} mm), height RMS {:.2} mm, swept {:.4} rad of {:.4} rad",
         window.0,

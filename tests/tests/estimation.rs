@@ -58,21 +58,7 @@ fn gps_circle_on_the_ukf_and_gps_jumps_are_rejected() {
     // commanded path by the estimate's error plus the tracking error, so
     // the bound is the estimate bound plus the circle tracking bound
     let sc = commanded::load(&shipped("gps-circle")).unwrap();
-    let st = commanded::step(&sc, 0, |a| matches!(a, MissionAction::Circle { .. })).unwrap();
-    let MissionAction::Circle {
-        center_m,
-        radius_m,
-        period_s,
-        laps,
-        ramp_s,
-        relative,
-    } = st.action
-    else {
-        unreachable!()
-    };
-    let c = commanded::resolve(commanded::start(&sc, 0).unwrap(), center_m, relative);
-    let window = (st.at_s + ramp_s + 1.0, st.at_s + laps * period_s);
-    let k = commanded::circle(&tel.window(0, window, Some("track")), c, radius_m, period_s);
+    let (k, radius_m, window) = commanded::flown_circle(&sc, &tel, 0).unwrap();
     eprintln!(
         "gps-circle flown vs commanded ({:.1}–{:.1} s): radial RMS {:.1} mm, height RMS {:.1} mm, swept {:.3} of {:.3} rad",
         window.0,

@@ -6,7 +6,7 @@
 //! short on two cores); `deploy/scenarios/eurobot.toml` is the full 100 s
 //! match, its numbers are in `docs/ground-robot.md`.
 
-use swarm_tests::commanded::{self, MissionAction};
+use swarm_tests::commanded;
 use swarm_tests::*;
 
 fn f(v: &serde_json::Value) -> f64 {
@@ -132,27 +132,7 @@ fn two_ground_robots_and_two_quadrotors_share_one_plant() {
                 // and the flown circle against the file's circle (about
                 // each start), the same bound on the radial and height RMS
                 let sc = commanded::load(&shipped("mixed")).unwrap();
-                let st = commanded::step(&sc, id, |a| matches!(a, MissionAction::Circle { .. }))
-                    .unwrap();
-                let MissionAction::Circle {
-                    center_m,
-                    radius_m,
-                    period_s,
-                    laps,
-                    ramp_s,
-                    relative,
-                } = st.action
-                else {
-                    unreachable!()
-                };
-                let c = commanded::resolve(commanded::start(&sc, id).unwrap(), center_m, relative);
-                let window = (st.at_s + ramp_s + 1.0, st.at_s + laps * period_s);
-                let k = commanded::circle(
-                    &tel.window(id, window, Some("track")),
-                    c,
-                    radius_m,
-                    period_s,
-                );
+                let (k, radius_m, _) = commanded::flown_circle(&sc, &tel, id).unwrap();
                 eprintln!(
                     "mixed quadrotor {id}: circle radial RMS {:.2} mm, height RMS {:.2} mm, swept {:.3} of {:.3} rad",
                     k.radial_rms_m * 1e3,
