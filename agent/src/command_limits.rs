@@ -25,7 +25,7 @@
 //! stretched: the sender learns from the log that it must ask for a longer
 //! duration, and the robot never flies something other than what was asked.
 
-use crate::formation::assignment::NO_SLOT_ERROR_M;
+use swarm_formation::assignment::NO_SLOT_ERROR_M;
 use nalgebra::Vector3;
 use swarm_core::scenario::{Geofence, Scenario};
 use swarm_core::vehicle::MultirotorParams;

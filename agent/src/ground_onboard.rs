@@ -18,9 +18,9 @@
 //! starts from the table's `start_guess_m` / `start_guess_yaw_rad` and the
 //! calibration against the base walls finds the true pose.
 
-use crate::ground::field::Field;
-use crate::ground::stack::{GroundStack, GroundStackConfig, SensorFrame as StackFrame};
-use crate::ground::{Pose, TowerEdge};
+use swarm_ground::field::Field;
+use swarm_ground::stack::{GroundStack, GroundStackConfig, SensorFrame as StackFrame};
+use swarm_ground::{Pose, TowerEdge};
 use crate::onboard::TickOutput;
 use swarm_core::diff_drive::DiffDriveParams;
 use swarm_core::scenario::{AgentSelector, Scenario, VehicleEntry};

@@ -1,24 +1,19 @@
 //! `swarm-agent`: one robot of the swarm.
 //!
-//! The library is the functional core — estimators, controllers, planners and
-//! formation laws as plain structs with `step(&mut self, input, dt)`-style
-//! methods; no I/O, no clocks, no Zenoh (they compile without the `runtime`
-//! feature, which is how that is enforced). The `runtime` feature adds
-//! [`node`], the tokio + Zenoh shell that feeds them sensor frames and
-//! publishes their outputs.
+//! The domain libraries hold the algorithms: `swarm-multirotor`
+//! (estimation, control, planning), `swarm-formation` (the anonymous
+//! formation behaviour) and `swarm-ground` (the differential-drive robot).
+//! This crate wires them per vehicle kind into one onboard step (pure: no
+//! I/O, no clocks, no Zenoh; it compiles without the `runtime` feature,
+//! which is how that is enforced), and the `runtime` feature adds [`node`],
+//! the tokio + Zenoh shell that feeds it sensor frames and publishes its
+//! outputs.
 
 pub mod command_limits;
 pub mod command_queue;
-pub mod control;
-pub mod estimation;
-pub mod formation;
-pub mod formation_mission;
-pub mod ground;
 pub mod ground_onboard;
 #[cfg(feature = "runtime")]
 pub mod node;
 pub mod onboard;
-pub mod planning;
 pub mod rapid_response;
-pub mod reference;
 pub mod vehicle_onboard;

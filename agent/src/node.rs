@@ -239,7 +239,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         .lock()
         .map(|g| {
             g.onboard.formation().map_or(
-                crate::formation::FormationConfig::default().sensing_range_m,
+                swarm_formation::FormationConfig::default().sensing_range_m,
                 |f| f.config().sensing_range_m,
             )
         })

@@ -8,18 +8,18 @@
 
 use crate::command_limits::CommandLimits;
 use crate::command_queue::{self, CommandQueue, Origin, Queued};
-use crate::control::{
+use swarm_multirotor::control::{
     ControlError, Mode as ControlMode, Se3Gains, Supervisor, SupervisorConfig, VehicleState,
 };
-use crate::estimation::mocap::MocapEstimator;
-use crate::estimation::onboard_ukf::UkfEstimator;
-use crate::estimation::{FilterStats, Health};
-use crate::formation::FormationConfig;
-use crate::formation_mission::{FormationMission, FormationRequest};
-use crate::planning::fly::{plan_from_reference, FlyOptions};
-use crate::planning::roll_pass::{plan_roll_pass, AttitudeSegment};
+use swarm_multirotor::estimation::mocap::MocapEstimator;
+use swarm_multirotor::estimation::onboard_ukf::UkfEstimator;
+use swarm_multirotor::estimation::{FilterStats, Health};
+use swarm_formation::FormationConfig;
+use swarm_formation::mission::{FormationMission, FormationRequest};
+use swarm_multirotor::planning::fly::{plan_from_reference, FlyOptions};
+use swarm_multirotor::planning::roll_pass::{plan_roll_pass, AttitudeSegment};
 use crate::rapid_response::RapidResponse;
-use crate::reference::{Periodic, Reference};
+use swarm_multirotor::reference::{Periodic, Reference};
 use nalgebra::Vector3;
 use swarm_core::scenario::{
     EstimatorKind, FormationShapeName, MissionAction, Scenario, VehicleEntry,
@@ -102,9 +102,9 @@ pub enum OnboardError {
     #[error("controller: {0}")]
     Control(#[from] ControlError),
     #[error("estimator: {0}")]
-    Estimation(#[from] crate::estimation::EstimationError),
+    Estimation(#[from] swarm_multirotor::estimation::EstimationError),
     #[error("formation: {0}")]
-    Formation(#[from] crate::formation::FormationConfigError),
+    Formation(#[from] swarm_formation::FormationConfigError),
     #[error("scenario [formation] table: {0}")]
     FormationTable(String),
 }

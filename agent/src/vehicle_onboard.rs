@@ -3,8 +3,8 @@
 //! [`GroundOnboard`] for differential-drive robots. Both answer a sensor
 //! frame with one [`TickOutput`].
 
-use crate::estimation::FilterStats;
-use crate::formation_mission::FormationMission;
+use swarm_multirotor::estimation::FilterStats;
+use swarm_formation::mission::FormationMission;
 use crate::ground_onboard::GroundOnboard;
 use crate::onboard::{Onboard, TickOutput};
 use swarm_core::scenario::{Scenario, VehicleEntry};

@@ -4,7 +4,7 @@
 //! Print the figures with `-- --nocapture`.
 
 use nalgebra::Vector3;
-use swarm_agent::control::{Mode, Supervisor, SupervisorConfig, VehicleState};
+use swarm_multirotor::control::{Mode, Supervisor, SupervisorConfig, VehicleState};
 use swarm_core::so3;
 use swarm_core::vehicle::{default_vehicle_dir, MultirotorParams, VehicleSpec};
 use swarm_plant::multirotor::{ModelOptions, Multirotor, MultirotorState};
@@ -171,7 +171,7 @@ fn crazyflie_recover_hover_track_chain() {
 #[test]
 fn se3_converges_from_its_stated_domain() {
     use rand::{Rng, SeedableRng};
-    use swarm_agent::control::{se3_attitude_lyapunov, Se3Controller, Se3Gains};
+    use swarm_multirotor::control::{se3_attitude_lyapunov, Se3Controller, Se3Gains};
     let mut checked = 0;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     for name in ["crazyflie", "hummingbird"] {

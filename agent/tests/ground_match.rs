@@ -5,11 +5,11 @@
 //! Run the long ones with
 //! `cargo test -p swarm-agent --no-default-features --release --test ground_match -- --nocapture`.
 
-use swarm_agent::ground::ekf::nees;
-use swarm_agent::ground::field::Field;
-use swarm_agent::ground::odometry::Odometry;
-use swarm_agent::ground::stack::{GroundStack, GroundStackConfig, SensorFrame};
-use swarm_agent::ground::{Pose, TowerEdge};
+use swarm_ground::ekf::nees;
+use swarm_ground::field::Field;
+use swarm_ground::odometry::Odometry;
+use swarm_ground::stack::{GroundStack, GroundStackConfig, SensorFrame};
+use swarm_ground::{Pose, TowerEdge};
 use swarm_core::diff_drive::DiffDriveParams;
 use swarm_core::so3::wrap_pi;
 use swarm_core::vehicle::{default_vehicle_dir, VehicleSpec};
@@ -236,7 +236,7 @@ fn rect_distance(corners: &[[f64; 2]; 4], p: [f64; 2]) -> f64 {
         if cross > 0.0 {
             inside = false;
         }
-        best = best.min(swarm_agent::ground::field::point_segment_distance(p, a, b));
+        best = best.min(swarm_ground::field::point_segment_distance(p, a, b));
     }
     if inside {
         0.0

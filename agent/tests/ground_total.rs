@@ -2,8 +2,8 @@
 //! `1/|D|` as its reliability measure (Pierlot & Van Droogenbroeck 2014).
 //! `cargo test -p swarm-agent --no-default-features --release --test ground_total -- --nocapture`
 
-use swarm_agent::ground::field::Field;
-use swarm_agent::ground::total::error_field;
+use swarm_ground::field::Field;
+use swarm_ground::total::error_field;
 
 #[test]
 fn error_field_median_and_reliability() {

@@ -10,7 +10,7 @@ mod common;
 use common::{fly_on_truth, scenario, vehicle, Tick};
 use nalgebra::Vector3;
 use swarm_agent::onboard::mission_commands;
-use swarm_agent::planning::fly::{plan_from_reference, FlyOptions};
+use swarm_multirotor::planning::fly::{plan_from_reference, FlyOptions};
 use swarm_core::scenario::Scenario;
 use swarm_proto::operator::CommandKind;
 use swarm_proto::trajectory::FlatOutputs;

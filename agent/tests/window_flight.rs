@@ -8,7 +8,7 @@ mod common;
 
 use common::{fly_on_truth, scenario, vehicle, Tick};
 use nalgebra::Vector3;
-use swarm_agent::planning::roll_pass::min_roll_for_slot;
+use swarm_multirotor::planning::roll_pass::min_roll_for_slot;
 use swarm_core::scenario::{MissionAction, Scenario};
 use swarm_core::so3;
 

@@ -1,11 +1,11 @@
 //! `swarm plan`: a minimum-snap trajectory through waypoints (the planner of
-//! `swarm_agent::planning`), printed as JSON on stdout and optionally
+//! `swarm_multirotor::planning`), printed as JSON on stdout and optionally
 //! plotted (position, velocity and thrust vs time) into a PNG.
 //!
 //! Waypoints come from a file or from `--waypoints "x,y,z[,yaw];…"`:
 //! * JSON: a list of waypoints (`[x, y, z]`, `[x, y, z, yaw]` or
 //!   `{"p_m": [x, y, z], "yaw_rad": ψ}`), or a whole planning request
-//!   (`swarm_agent::planning::PlanRequest`, the same fields as TOML);
+//!   (`swarm_multirotor::planning::PlanRequest`, the same fields as TOML);
 //! * TOML: a planning request, the waypoints as `[[waypoints]]` tables.
 //!
 //! Command-line options override the file's fields.
@@ -14,7 +14,7 @@ use anyhow::{anyhow, bail, Context, Result};
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-use swarm_agent::planning::{
+use swarm_multirotor::planning::{
     plan, rotor_check, sample_trajectory, Cost, LimitMode, PlanRequest, RefineReport, RotorCheck,
     SolverStats, ThrustLimit, TrajectorySample, Waypoint,
 };
@@ -501,7 +501,7 @@ fn plot(
             let traj = &out.trajectory;
             let mut rotors: Vec<Vec<(f64, f64)>> = vec![Vec::new(); 4];
             for s in samples {
-                let f = swarm_agent::planning::fly::rotor_thrusts(&traj.eval(s.t_s), params)
+                let f = swarm_multirotor::planning::fly::rotor_thrusts(&traj.eval(s.t_s), params)
                     .map_err(|e| anyhow!("rotor thrusts at t = {:.3} s: {e}", s.t_s))?;
                 for (k, r) in rotors.iter_mut().enumerate() {
                     r.push((s.t_s, f[k]));

@@ -341,15 +341,15 @@ impl Telemetry {
 }
 
 /// Formation measures on telemetry, against the slots of the
-/// agent's own shape code (`swarm_agent::formation::Formation::slots`).
+/// agent's own shape code (`swarm_formation::Formation::slots`).
 pub mod formation {
     use super::{Row, Telemetry};
     use nalgebra::Vector3;
     use std::collections::BTreeMap;
-    pub use swarm_agent::formation::shapes::standoff;
-    pub use swarm_agent::formation::{Formation, Shape};
+    pub use swarm_formation::shapes::standoff;
+    pub use swarm_formation::{Formation, Shape};
 
-    pub use swarm_agent::formation::shapes::Fit;
+    pub use swarm_formation::shapes::Fit;
 
     /// [`Formation::fit`] of positions given as arrays.
     pub fn fit(f: &Formation, p: &[[f64; 3]]) -> Fit {

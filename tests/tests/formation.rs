@@ -9,7 +9,7 @@
 
 use nalgebra::Vector3;
 use std::sync::Mutex;
-use swarm_agent::formation_mission::cruise_path;
+use swarm_formation::mission::cruise_path;
 use swarm_tests::formation::{
     centroid, commanded as commanded_formations, convergence_time, min_pair_distance, snapshots,
     Formation, Shape,

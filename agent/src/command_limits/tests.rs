@@ -426,7 +426,7 @@ fn neighbour_messages_are_checked_for_values_and_time() {
     // what a robot publishes before it has claimed a slot
     let unclaimed = NeighbourState {
         slot: None,
-        slot_error_m: crate::formation::assignment::NO_SLOT_ERROR_M,
+        slot_error_m: swarm_formation::assignment::NO_SLOT_ERROR_M,
         occupied: vec![],
         ..neighbour()
     };

@@ -211,7 +211,7 @@ impl Calibration {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ground::navigation::NavConfig;
+    use crate::navigation::NavConfig;
 
     #[test]
     fn pose_after_a_bump_sits_back_offset_from_the_wall() {

@@ -1,5 +1,5 @@
 //! The formation mode of one agent: owns the pure
-//! [`FormationBehaviour`](crate::formation::FormationBehaviour) and adapts it
+//! [`FormationBehaviour`](crate::FormationBehaviour) and adapts it
 //! to the lockstep tick.
 //!
 //! * The behaviour runs at [`FORMATION_PERIOD_S`] on a grid of simulation
@@ -14,7 +14,7 @@
 //! * Between steps the reference keeps the last safe acceleration, anchored
 //!   at the current estimate (see `docs/formation.md`, "Reference").
 
-use crate::formation::{
+use crate::{
     Formation, FormationBehaviour, FormationConfig, FormationConfigError, OwnState, Role, Shape,
 };
 use nalgebra::Vector3;

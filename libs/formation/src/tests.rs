@@ -144,7 +144,7 @@ fn moving_leader_10_m_at_1_mps_shape_error_rms_below_10_cm() {
     assert!(converge(&mut sim, f, 15.0).is_some());
     sim.run_for(1.0);
     // 10 m along x: 2 s smooth ramps to and from 1 m/s, 8 s of cruise
-    let path = crate::formation_mission::cruise_path(
+    let path = crate::mission::cruise_path(
         sim.t,
         f.center_m,
         f.center_m + Vector3::new(10.0, 0.0, 0.0),

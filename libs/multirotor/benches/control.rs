@@ -1,10 +1,10 @@
 //! Controller cost per call: SE(3) control law + prioritised allocation +
 //! motor-lag compensation (what the node runs at 200 Hz), and the pieces.
-//! `cargo bench -p swarm-agent --no-default-features --bench control`
+//! `cargo bench -p swarm-multirotor --bench control`
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use nalgebra::Vector3;
-use swarm_agent::control::{flat_to_state, Allocator, Se3Controller, Se3Gains, VehicleState};
+use swarm_multirotor::control::{flat_to_state, Allocator, Se3Controller, Se3Gains, VehicleState};
 use swarm_core::vehicle::{default_vehicle_dir, MultirotorParams, VehicleSpec};
 use swarm_proto::trajectory::FlatOutputs;
 

@@ -13,7 +13,9 @@
 //! * [`safety`] — the control-barrier-function safety filter;
 //! * [`behaviour`] — [`FormationBehaviour`], which composes them into one
 //!   `step(t, dt, own, neighbours) -> (reference, message)`;
-//! * [`config`] — [`FormationConfig`], every parameter with its unit.
+//! * [`config`] — [`FormationConfig`], every parameter with its unit;
+//! * [`mission`] — [`mission::FormationMission`], the behaviour adapted to
+//!   the lockstep tick of one robot (neighbour buffering, the cruise path).
 //!
 //! The design, the message, the keys and what is and is not guaranteed are
 //! in `docs/formation.md`.
@@ -23,6 +25,7 @@ pub mod behaviour;
 pub mod config;
 pub mod consensus;
 pub mod group_size;
+pub mod mission;
 pub mod safety;
 pub mod shapes;
 

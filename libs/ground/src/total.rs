@@ -324,7 +324,7 @@ pub fn error_field(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ground::field::Field;
+    use crate::field::Field;
     use rand::seq::SliceRandom;
     use rand::Rng;
 

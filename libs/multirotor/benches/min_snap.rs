@@ -2,10 +2,10 @@
 //! inequality constraints (closed form, and Clarabel on the same QP for
 //! reference) and with velocity + thrust constraints (Clarabel).
 //!
-//! `cargo bench -p swarm-agent --no-default-features --bench min_snap`
+//! `cargo bench -p swarm-multirotor --bench min_snap`
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
-use swarm_agent::planning::{plan, PlanRequest, SolverChoice, ThrustLimit, Waypoint};
+use swarm_multirotor::planning::{plan, PlanRequest, SolverChoice, ThrustLimit, Waypoint};
 
 /// 11 waypoints on a helix-like loop, 10 segments of 1 s.
 fn ten_segments() -> PlanRequest {

@@ -293,7 +293,7 @@ impl SlotChoice {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::formation::shapes::{Formation, Shape};
+    use crate::shapes::{Formation, Shape};
 
     /// Run the slot rules alone on fixed positions, all robots hearing all
     /// (lockstep, one-step-old messages): the claims become a permutation

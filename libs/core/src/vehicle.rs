@@ -121,7 +121,7 @@ impl VehicleSpec {
 
 /// Directory of the vehicle files shipped with the project.
 pub fn default_vehicle_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../sim-plant/vehicles")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sim-plant/vehicles")
 }
 
 impl MultirotorParams {

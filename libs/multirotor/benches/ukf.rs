@@ -1,6 +1,6 @@
-//! Micro-benchmarks of the multi-sensor UKF (`swarm_agent::estimation::ukf`).
+//! Micro-benchmarks of the multi-sensor UKF (`swarm_multirotor::estimation::ukf`).
 //!
-//! `cargo bench -p swarm-agent --no-default-features --bench ukf`
+//! `cargo bench -p swarm-multirotor --bench ukf`
 //!
 //! * `predict`: one unscented IMU propagation (16-D error state, 32 sigma points).
 //! * `update_mocap` / `update_gps` / `update_baro`: one unscented update each.
@@ -12,7 +12,7 @@ use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{UnitQuaternion, Vector3};
-use swarm_agent::estimation::ukf::{Cov, ImuInput, NominalState, Ukf, UkfConfig, UkfCore, N};
+use swarm_multirotor::estimation::ukf::{Cov, ImuInput, NominalState, Ukf, UkfConfig, UkfCore, N};
 use swarm_proto::plant_to_agent::{ImuSample, MocapSample};
 
 fn settled_core() -> UkfCore {

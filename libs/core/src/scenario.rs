@@ -1256,7 +1256,7 @@ action = { type = "go_to", p = [1.0, 0.0, 0.0], duration_s = 2.0, relative = tru
 
     #[test]
     fn shipped_scenarios_parse() {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/scenarios");
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy/scenarios");
         for entry in std::fs::read_dir(dir).unwrap() {
             let p = entry.unwrap().path();
             if p.extension().is_some_and(|e| e == "toml") {
