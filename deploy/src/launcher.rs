@@ -8,9 +8,11 @@ use crate::children::{self, Fleet};
 use crate::summary::{agent_table, Summary};
 use anyhow::{anyhow, bail, Context, Result};
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use swarm_core::scenario::{MissionAction, Scenario};
 use swarm_net::NetArgs;
+use swarm_proto::keys::Keys;
 use swarm_proto::plant::{Clock, PlantReport};
 use tokio::io::AsyncReadExt;
 
@@ -94,6 +96,49 @@ fn connect_endpoint_for(listen: &str) -> String {
 }
 
 pub async fn run(opts: RunOptions) -> Result<RunResult> {
+    let scenario = load_scenario(&opts)?;
+    let run_dir = make_run_dir(&opts.out_root, &scenario.name)?;
+    // Children read this effective copy, so every process sees the same scenario.
+    let scenario_copy = run_dir.join("scenario.toml");
+    std::fs::write(
+        &scenario_copy,
+        toml::to_string_pretty(&scenario).context("serialising the scenario")?,
+    )?;
+    let steps = Steps::of(&scenario);
+    if !steps.capt.is_empty() && opts.no_coordinator {
+        bail!(
+            "scenario {} has capt steps: it needs the coordinator (drop --no-coordinator)",
+            scenario.name
+        );
+    }
+
+    binaries::ensure_built(opts.no_build)?;
+    let plant_bin = binaries::locate("swarm-plant")?;
+    let agent_bin = binaries::locate("swarm-agent")?;
+    let coord_bin = binaries::locate("swarm-coordinator")?;
+    let (link, child_endpoint) = Link::open(&opts.net, &run_dir).await?;
+    let spawner = Spawner {
+        plant: plant_bin,
+        agent: agent_bin,
+        coordinator: coord_bin,
+        net_args: NetArgs::child_args(&opts.net.ns, &child_endpoint),
+        scenario: scenario_copy.display().to_string(),
+        agent_args: opts.agent_args.clone(),
+    };
+    let mut run = Run::new(opts, scenario, run_dir, steps, link, spawner);
+    let plant_stdout = run.spawn_all()?;
+
+    let started = Instant::now();
+    let failure = run.run_loop(started).await?;
+    let wall_time_s = started.elapsed().as_secs_f64();
+    if let Some(msg) = failure {
+        return Err(run.abort(msg).await);
+    }
+    run.finish(plant_stdout, wall_time_s).await
+}
+
+/// The scenario of `opts`, cut to `--agents` vehicles.
+fn load_scenario(opts: &RunOptions) -> Result<Scenario> {
     let mut scenario = Scenario::load(&opts.scenario)?;
     if let Some(n) = opts.agents {
         if n == 0 {
@@ -108,16 +153,31 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
         }
         scenario.truncate_vehicles(n);
     }
-    let run_dir = make_run_dir(&opts.out_root, &scenario.name)?;
-    // Children read this effective copy, so every process sees the same scenario.
-    let scenario_copy = run_dir.join("scenario.toml");
-    std::fs::write(
-        &scenario_copy,
-        toml::to_string_pretty(&scenario).context("serialising the scenario")?,
-    )?;
+    Ok(scenario)
+}
 
-    // `capt` mission steps are run here, by querying the coordinator.
-    let mut capt_steps: Vec<(f64, DispatchRequest)> = scenario
+/// The mission steps the launcher runs itself, each list latest first (so
+/// that `pop()` gives the earliest).
+struct Steps {
+    /// `capt` steps, run by querying the coordinator.
+    capt: Vec<(f64, DispatchRequest)>,
+    /// `kill_agents` / `start_agents` / `incident` steps.
+    procs: Vec<(f64, ProcStep)>,
+}
+
+impl Steps {
+    fn of(scenario: &Scenario) -> Steps {
+        let mut capt = capt_steps(scenario);
+        let mut procs = proc_steps(scenario);
+        procs.sort_by(|a, b| b.0.total_cmp(&a.0)); // pop() gives the earliest
+        capt.reverse(); // pop() gives the earliest
+        Steps { capt, procs }
+    }
+}
+
+/// The scenario's `capt` steps, earliest first.
+fn capt_steps(scenario: &Scenario) -> Vec<(f64, DispatchRequest)> {
+    let mut steps: Vec<(f64, DispatchRequest)> = scenario
         .mission
         .iter()
         .filter_map(|m| match &m.action {
@@ -140,9 +200,13 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
             _ => None,
         })
         .collect();
-    capt_steps.sort_by(|a, b| a.0.total_cmp(&b.0));
-    // `kill_agents` / `start_agents` steps are run here too.
-    let mut proc_steps: Vec<(f64, ProcStep)> = scenario
+    steps.sort_by(|a, b| a.0.total_cmp(&b.0));
+    steps
+}
+
+/// The scenario's process and incident steps, in mission order.
+fn proc_steps(scenario: &Scenario) -> Vec<(f64, ProcStep)> {
+    scenario
         .mission
         .iter()
         .filter_map(|m| match &m.action {
@@ -169,147 +233,277 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
             }),
             _ => None,
         })
-        .collect();
-    proc_steps.sort_by(|a, b| b.0.total_cmp(&a.0)); // pop() gives the earliest
-    capt_steps.reverse(); // pop() gives the earliest
-    if !capt_steps.is_empty() && opts.no_coordinator {
-        bail!(
-            "scenario {} has capt steps: it needs the coordinator (drop --no-coordinator)",
-            scenario.name
-        );
-    }
+        .collect()
+}
 
-    binaries::ensure_built(opts.no_build)?;
-    let plant_bin = binaries::locate("swarm-plant")?;
-    let agent_bin = binaries::locate("swarm-agent")?;
-    let coord_bin = binaries::locate("swarm-coordinator")?;
-
-    // Topology: our own router unless the user points us at one elsewhere.
-    let mut net = opts.net.clone();
-    let keys = net.keys()?;
-    let host_router = !net.listen.is_empty() || net.connect.is_empty();
-    if host_router && net.listen.is_empty() {
-        net.listen.push(DEFAULT_LISTEN.to_string());
-    }
-    let child_endpoint = if host_router {
-        connect_endpoint_for(&net.listen[0])
+/// Pop the earliest step of `steps` if the simulation time `t_now` has reached it.
+fn pop_due<T>(steps: &mut Vec<(f64, T)>, t_now: Option<f64>) -> Option<(f64, T)> {
+    if steps
+        .last()
+        .is_some_and(|(at, _)| t_now.is_some_and(|t| t >= *at))
+    {
+        steps.pop()
     } else {
-        net.connect[0].clone()
-    };
-    let session = net.open("swarm").await?;
-    if host_router {
-        eprintln!("router listening on {}", net.listen.join(", "));
-    } else {
-        eprintln!("using the router at {child_endpoint}");
+        None
     }
-    eprintln!("run folder {}", run_dir.display());
+}
 
-    let base = NetArgs::child_args(&net.ns, &child_endpoint);
-    let scen = scenario_copy.display().to_string();
-    let mut fleet = Fleet::default();
+/// The launcher's own Zenoh session, the plant clock and the agents' states.
+struct Link {
+    session: zenoh::Session,
+    keys: Keys,
+    clock: Arc<Mutex<Option<Clock>>>,
+    /// The plant clock's subscriber (taken when the link closes).
+    clock_sub: Option<zenoh::pubsub::Subscriber<()>>,
+    states: Arc<StateCache>,
+}
 
-    let clock = std::sync::Arc::new(std::sync::Mutex::new(None::<Clock>));
-    let clock_sub = {
-        let clock = clock.clone();
-        session
-            .declare_subscriber(keys.plant_clock())
-            .callback(move |s| {
-                if let Ok(c) = swarm_proto::decode::<Clock>(&s.payload().to_bytes()) {
-                    if let Ok(mut g) = clock.lock() {
-                        *g = Some(c);
+impl Link {
+    /// Open the session (hosting the router unless `net` points at one
+    /// elsewhere) and subscribe; also returns the endpoint children connect to.
+    async fn open(net: &NetArgs, run_dir: &Path) -> Result<(Link, String)> {
+        let mut net = net.clone();
+        let keys = net.keys()?;
+        let host_router = !net.listen.is_empty() || net.connect.is_empty();
+        if host_router && net.listen.is_empty() {
+            net.listen.push(DEFAULT_LISTEN.to_string());
+        }
+        let child_endpoint = if host_router {
+            connect_endpoint_for(&net.listen[0])
+        } else {
+            net.connect[0].clone()
+        };
+        let session = net.open("swarm").await?;
+        if host_router {
+            eprintln!("router listening on {}", net.listen.join(", "));
+        } else {
+            eprintln!("using the router at {child_endpoint}");
+        }
+        eprintln!("run folder {}", run_dir.display());
+
+        let clock = Arc::new(Mutex::new(None::<Clock>));
+        let clock_sub = {
+            let clock = clock.clone();
+            session
+                .declare_subscriber(keys.plant_clock())
+                .callback(move |s| {
+                    if let Ok(c) = swarm_proto::decode::<Clock>(&s.payload().to_bytes()) {
+                        if let Ok(mut g) = clock.lock() {
+                            *g = Some(c);
+                        }
                     }
-                }
-            })
-            .await
-            .map_err(|e| anyhow!("subscribing to the plant clock: {e}"))?
-    };
-
-    let states = std::sync::Arc::new(StateCache::new(&session, &keys).await?);
-    let mut dispatches: Vec<Dispatched> = Vec::new();
-    let mut pending: Option<tokio::task::JoinHandle<Result<Dispatched>>> = None;
-
-    let mut plant_args = vec!["run".to_string(), "--scenario".into(), scen.clone()];
-    plant_args.extend(["--rate".into(), opts.rate.clone()]);
-    plant_args.extend(["--out".into(), run_dir.display().to_string()]);
-    plant_args.extend(base.iter().cloned());
-    let mut plant = children::spawn(
-        "plant",
-        &plant_bin,
-        &plant_args,
-        &run_dir.join("plant.log"),
-        true,
-    )?;
-    let mut plant_stdout = plant
-        .child
-        .stdout
-        .take()
-        .ok_or_else(|| anyhow!("plant stdout not captured"))?;
-    let stdout_task = tokio::spawn(async move {
-        let mut s = String::new();
-        let _ = plant_stdout.read_to_string(&mut s).await;
-        s
-    });
-    fleet.push(plant);
-    if !opts.no_coordinator {
-        fleet.push(children::spawn(
-            "coordinator",
-            &coord_bin,
-            &base,
-            &run_dir.join("coordinator.log"),
-            false,
-        )?);
+                })
+                .await
+                .map_err(|e| anyhow!("subscribing to the plant clock: {e}"))?
+        };
+        let states = Arc::new(StateCache::new(&session, &keys).await?);
+        let link = Link {
+            session,
+            keys,
+            clock,
+            clock_sub: Some(clock_sub),
+            states,
+        };
+        Ok((link, child_endpoint))
     }
-    let spawn_agent = |id: u32, log: PathBuf| {
+
+    /// The plant's latest clock message.
+    fn clock(&self) -> Option<Clock> {
+        self.clock.lock().ok().and_then(|g| g.clone())
+    }
+
+    /// The plant's simulation time, s (`None` before its first tick).
+    fn sim_time(&self) -> Option<f64> {
+        self.clock.lock().ok().and_then(|g| g.as_ref().map(|c| c.t))
+    }
+
+    async fn close(&mut self) {
+        drop(self.clock_sub.take());
+        let _ = self.session.close().await;
+    }
+}
+
+/// How the children are started: their binaries and shared arguments.
+struct Spawner {
+    plant: PathBuf,
+    agent: PathBuf,
+    coordinator: PathBuf,
+    /// `--ns` and `--connect` of every child.
+    net_args: Vec<String>,
+    /// The run's effective scenario file.
+    scenario: String,
+    /// Extra arguments of every agent.
+    agent_args: Vec<String>,
+}
+
+impl Spawner {
+    fn agent(&self, id: u32, log: PathBuf) -> Result<children::Proc> {
         let mut args = vec![
             "--id".to_string(),
             id.to_string(),
             "--scenario".into(),
-            scen.clone(),
+            self.scenario.clone(),
         ];
-        args.extend(base.iter().cloned());
-        args.extend(opts.agent_args.iter().cloned());
-        children::spawn(&format!("agent-{id}"), &agent_bin, &args, &log, false)
-    };
-    for v in scenario.vehicles.iter().filter(|v| v.spawn) {
-        fleet.push(spawn_agent(
-            v.id,
-            run_dir.join(format!("agent-{}.log", v.id)),
-        )?);
+        args.extend(self.net_args.iter().cloned());
+        args.extend(self.agent_args.iter().cloned());
+        children::spawn(&format!("agent-{id}"), &self.agent, &args, &log, false)
     }
-    // processes killed on purpose by a `kill_agents` step (index in the fleet)
-    let mut killed: Vec<usize> = Vec::new();
-    let mut starts = 0usize;
-    eprintln!(
-        "spawned plant, {}{} agents ({} s of simulation, rate {})",
-        if opts.no_coordinator {
-            ""
-        } else {
-            "coordinator, "
-        },
-        scenario.vehicles.iter().filter(|v| v.spawn).count(),
-        scenario.duration_s,
-        opts.rate
-    );
+}
 
-    let started = Instant::now();
-    let mut last_progress = Instant::now();
-    let failure: Option<String> = loop {
-        tokio::select! {
-            _ = tokio::signal::ctrl_c() => break Some("interrupted (Ctrl-C)".into()),
-            _ = tokio::time::sleep(Duration::from_millis(50)) => {}
+/// What the exits seen by one poll of the fleet mean for the run.
+enum Exits {
+    Running,
+    PlantDone,
+    Failed(String),
+}
+
+/// A run in progress.
+struct Run {
+    opts: RunOptions,
+    scenario: Scenario,
+    run_dir: PathBuf,
+    steps: Steps,
+    link: Link,
+    spawner: Spawner,
+    fleet: Fleet,
+    /// Processes killed on purpose by a `kill_agents` step (index in the fleet).
+    killed: Vec<usize>,
+    /// Agents started by `start_agents` steps so far.
+    starts: usize,
+    dispatches: Vec<Dispatched>,
+    /// The capt step being dispatched.
+    pending: Option<tokio::task::JoinHandle<Result<Dispatched>>>,
+}
+
+impl Run {
+    fn new(
+        opts: RunOptions,
+        scenario: Scenario,
+        run_dir: PathBuf,
+        steps: Steps,
+        link: Link,
+        spawner: Spawner,
+    ) -> Run {
+        Run {
+            opts,
+            scenario,
+            run_dir,
+            steps,
+            link,
+            spawner,
+            fleet: Fleet::default(),
+            killed: Vec::new(),
+            starts: 0,
+            dispatches: Vec::new(),
+            pending: None,
         }
-        let exited = fleet.reap();
+    }
+
+    /// Spawn the plant, the coordinator and the scenario's agents; returns
+    /// the task collecting the plant's stdout.
+    fn spawn_all(&mut self) -> Result<tokio::task::JoinHandle<String>> {
+        let mut plant_args = vec![
+            "run".to_string(),
+            "--scenario".into(),
+            self.spawner.scenario.clone(),
+        ];
+        plant_args.extend(["--rate".into(), self.opts.rate.clone()]);
+        plant_args.extend(["--out".into(), self.run_dir.display().to_string()]);
+        plant_args.extend(self.spawner.net_args.iter().cloned());
+        let mut plant = children::spawn(
+            "plant",
+            &self.spawner.plant,
+            &plant_args,
+            &self.run_dir.join("plant.log"),
+            true,
+        )?;
+        let mut plant_stdout = plant
+            .child
+            .stdout
+            .take()
+            .ok_or_else(|| anyhow!("plant stdout not captured"))?;
+        let stdout_task = tokio::spawn(async move {
+            let mut s = String::new();
+            let _ = plant_stdout.read_to_string(&mut s).await;
+            s
+        });
+        self.fleet.push(plant);
+        if !self.opts.no_coordinator {
+            self.fleet.push(children::spawn(
+                "coordinator",
+                &self.spawner.coordinator,
+                &self.spawner.net_args,
+                &self.run_dir.join("coordinator.log"),
+                false,
+            )?);
+        }
+        for v in self.scenario.vehicles.iter().filter(|v| v.spawn) {
+            self.fleet.push(
+                self.spawner
+                    .agent(v.id, self.run_dir.join(format!("agent-{}.log", v.id)))?,
+            );
+        }
+        eprintln!(
+            "spawned plant, {}{} agents ({} s of simulation, rate {})",
+            if self.opts.no_coordinator {
+                ""
+            } else {
+                "coordinator, "
+            },
+            self.scenario.vehicles.iter().filter(|v| v.spawn).count(),
+            self.scenario.duration_s,
+            self.opts.rate
+        );
+        Ok(stdout_task)
+    }
+
+    /// Watch the children and run the due steps every 50 ms until the plant
+    /// is done; returns the failure that ended the run early, if any.
+    async fn run_loop(&mut self, started: Instant) -> Result<Option<String>> {
+        let mut last_progress = Instant::now();
+        loop {
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => return Ok(Some("interrupted (Ctrl-C)".into())),
+                _ = tokio::time::sleep(Duration::from_millis(50)) => {}
+            }
+            match self.reap() {
+                Exits::Failed(msg) => return Ok(Some(msg)),
+                Exits::PlantDone => return Ok(None),
+                Exits::Running => {}
+            }
+            if let Some(msg) = self.collect_capt().await {
+                return Ok(Some(msg));
+            }
+            let t_now = self.link.sim_time();
+            if self.pending.is_none() {
+                if let Some((_, req)) = pop_due(&mut self.steps.capt, t_now) {
+                    self.start_capt(req);
+                }
+            }
+            while let Some((at, step)) = pop_due(&mut self.steps.procs, t_now) {
+                self.run_proc_step(at, step).await?;
+            }
+            if self.opts.progress && last_progress.elapsed() > Duration::from_secs(2) {
+                last_progress = Instant::now();
+                self.progress(started);
+            }
+        }
+    }
+
+    /// Poll the fleet once: the plant's end, or a child that failed.
+    fn reap(&mut self) -> Exits {
+        let exited = self.fleet.reap();
         let mut fail = None;
         let mut plant_done = false;
         for i in exited {
-            let p = &fleet.procs[i];
+            let p = &self.fleet.procs[i];
             let st = p.status.expect("reaped");
             if p.name == "plant" {
                 plant_done = true;
                 if !st.success() {
                     fail = Some(format!("plant failed ({})", children::describe(&st)));
                 }
-            } else if !st.success() && !killed.contains(&i) {
+            } else if !st.success() && !self.killed.contains(&i) {
                 fail = Some(format!(
                     "{} exited early ({})\n  last log lines of {}:\n    {}",
                     p.name,
@@ -319,162 +513,264 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
                 ));
             }
         }
-        if fail.is_some() {
-            break fail;
+        match (fail, plant_done) {
+            (Some(msg), _) => Exits::Failed(msg),
+            (None, true) => Exits::PlantDone,
+            (None, false) => Exits::Running,
         }
-        if plant_done {
-            break None;
-        }
-        if pending.as_ref().is_some_and(|h| h.is_finished()) {
-            if let Some(h) = pending.take() {
-                match h.await {
-                    Ok(Ok(d)) => {
-                        eprintln!(
-                            "  capt: {} agents assigned (certified {}, safe {}), start t = {:.2} s, duration {:.2} s, min separation {:.3} m, query {:.1} ms",
-                            d.ids.len(), d.certified, d.safe, d.t0_s, d.duration_s, d.min_separation_m, d.query_wall_s * 1e3
-                        );
-                        dispatches.push(d);
-                    }
-                    // a refused plan (robots would come closer than 2R):
-                    // nothing was sent, the robots keep hovering, the run goes on
-                    Ok(Err(e)) => match e.downcast::<Refused>() {
-                        Ok(Refused(plan)) => {
-                            if let Some(r) = &plan.refusal {
-                                eprintln!("  capt: {r}");
-                            }
-                            dispatches.push(*plan);
-                        }
-                        Err(e) => break Some(format!("capt step failed: {e:#}")),
-                    },
-                    Err(e) => break Some(format!("capt step failed: {e}")),
-                }
-            }
-        }
-        let t_now = clock.lock().ok().and_then(|g| g.as_ref().map(|c| c.t));
-        if pending.is_none()
-            && capt_steps
-                .last()
-                .is_some_and(|(at, _)| t_now.is_some_and(|t| t >= *at))
-        {
-            if let Some((_, req)) = capt_steps.pop() {
-                let (session, keys, states) = (session.clone(), keys.clone(), states.clone());
-                pending = Some(tokio::spawn(async move {
-                    capt_dispatch::dispatch(&session, &keys, &states, &req).await
-                }));
-            }
-        }
-        while proc_steps
-            .last()
-            .is_some_and(|(at, _)| t_now.is_some_and(|t| t >= *at))
-        {
-            let Some((at, step)) = proc_steps.pop() else {
-                break;
-            };
-            match step {
-                ProcStep::Kill(ids) => {
-                    for id in ids {
-                        let name = format!("agent-{id}");
-                        for (i, p) in fleet.procs.iter().enumerate() {
-                            if p.name == name && p.status.is_none() {
-                                p.signal(libc::SIGKILL);
-                                killed.push(i);
-                            }
-                        }
-                    }
-                    eprintln!("  t = {at:.2} s: killed agents by scenario step");
-                }
-                ProcStep::Start(ids) => {
-                    for id in ids {
-                        let running = fleet
-                            .procs
-                            .iter()
-                            .any(|p| p.name == format!("agent-{id}") && p.status.is_none());
-                        if running {
-                            eprintln!("  start_agents: agent {id} is already running");
-                            continue;
-                        }
-                        starts += 1;
-                        let log = run_dir.join(format!("agent-{id}-start{starts}.log"));
-                        fleet.push(spawn_agent(id, log)?);
-                    }
-                    eprintln!("  t = {at:.2} s: started agents by scenario step");
-                }
-                ProcStep::Incident(inc) => {
-                    let key = keys.incident();
-                    let bytes = swarm_proto::encode(&inc)?;
-                    session
-                        .put(&key, bytes)
-                        .await
-                        .map_err(|e| anyhow!("publishing the incident on {key}: {e}"))?;
-                    eprintln!(
-                        "  t = {at:.2} s: incident at {:?} published (building {:?}–{:?})",
-                        inc.p_m, inc.building_min_m, inc.building_max_m
-                    );
-                }
-            }
-        }
-        if opts.progress && last_progress.elapsed() > Duration::from_secs(2) {
-            last_progress = Instant::now();
-            if let Some(c) = clock.lock().ok().and_then(|g| g.clone()) {
-                let wall = started.elapsed().as_secs_f64();
-                eprintln!(
-                    "  t = {:6.2} / {:.1} s   agents {:3}   realtime factor {:.2}",
-                    c.t,
-                    scenario.duration_s,
-                    c.agents.len(),
-                    c.t / wall.max(1e-9)
-                );
-            } else {
-                eprintln!(
-                    "  waiting for the plant to start ({:.0} s)",
-                    started.elapsed().as_secs_f64()
-                );
-            }
-        }
-    };
-    let wall_time_s = started.elapsed().as_secs_f64();
+    }
 
-    if let Some(msg) = failure {
-        fleet.shutdown(Duration::from_secs(3)).await;
-        let plant = &fleet.procs[0];
+    /// Collect the pending capt dispatch if it has finished; returns the
+    /// failure that ends the run, if any.
+    async fn collect_capt(&mut self) -> Option<String> {
+        if !self.pending.as_ref().is_some_and(|h| h.is_finished()) {
+            return None;
+        }
+        let h = self.pending.take()?;
+        match h.await {
+            Ok(Ok(d)) => {
+                eprintln!(
+                    "  capt: {} agents assigned (certified {}, safe {}), start t = {:.2} s, duration {:.2} s, min separation {:.3} m, query {:.1} ms",
+                    d.ids.len(), d.certified, d.safe, d.t0_s, d.duration_s, d.min_separation_m, d.query_wall_s * 1e3
+                );
+                self.dispatches.push(d);
+                None
+            }
+            // a refused plan (robots would come closer than 2R):
+            // nothing was sent, the robots keep hovering, the run goes on
+            Ok(Err(e)) => match e.downcast::<Refused>() {
+                Ok(Refused(plan)) => {
+                    if let Some(r) = &plan.refusal {
+                        eprintln!("  capt: {r}");
+                    }
+                    self.dispatches.push(*plan);
+                    None
+                }
+                Err(e) => Some(format!("capt step failed: {e:#}")),
+            },
+            Err(e) => Some(format!("capt step failed: {e}")),
+        }
+    }
+
+    /// Dispatch a capt step in the background.
+    fn start_capt(&mut self, req: DispatchRequest) {
+        let (session, keys, states) = (
+            self.link.session.clone(),
+            self.link.keys.clone(),
+            self.link.states.clone(),
+        );
+        self.pending = Some(tokio::spawn(async move {
+            capt_dispatch::dispatch(&session, &keys, &states, &req).await
+        }));
+    }
+
+    /// Run a `kill_agents`, `start_agents` or `incident` step due at `at`.
+    async fn run_proc_step(&mut self, at: f64, step: ProcStep) -> Result<()> {
+        match step {
+            ProcStep::Kill(ids) => {
+                for id in ids {
+                    let name = format!("agent-{id}");
+                    for (i, p) in self.fleet.procs.iter().enumerate() {
+                        if p.name == name && p.status.is_none() {
+                            p.signal(libc::SIGKILL);
+                            self.killed.push(i);
+                        }
+                    }
+                }
+                eprintln!("  t = {at:.2} s: killed agents by scenario step");
+            }
+            ProcStep::Start(ids) => {
+                for id in ids {
+                    let running = self
+                        .fleet
+                        .procs
+                        .iter()
+                        .any(|p| p.name == format!("agent-{id}") && p.status.is_none());
+                    if running {
+                        eprintln!("  start_agents: agent {id} is already running");
+                        continue;
+                    }
+                    self.starts += 1;
+                    let log = self
+                        .run_dir
+                        .join(format!("agent-{id}-start{}.log", self.starts));
+                    self.fleet.push(self.spawner.agent(id, log)?);
+                }
+                eprintln!("  t = {at:.2} s: started agents by scenario step");
+            }
+            ProcStep::Incident(inc) => {
+                let key = self.link.keys.incident();
+                let bytes = swarm_proto::encode(&inc)?;
+                self.link
+                    .session
+                    .put(&key, bytes)
+                    .await
+                    .map_err(|e| anyhow!("publishing the incident on {key}: {e}"))?;
+                eprintln!(
+                    "  t = {at:.2} s: incident at {:?} published (building {:?}–{:?})",
+                    inc.p_m, inc.building_min_m, inc.building_max_m
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// One progress line on stderr.
+    fn progress(&self, started: Instant) {
+        if let Some(c) = self.link.clock() {
+            let wall = started.elapsed().as_secs_f64();
+            eprintln!(
+                "  t = {:6.2} / {:.1} s   agents {:3}   realtime factor {:.2}",
+                c.t,
+                self.scenario.duration_s,
+                c.agents.len(),
+                c.t / wall.max(1e-9)
+            );
+        } else {
+            eprintln!(
+                "  waiting for the plant to start ({:.0} s)",
+                started.elapsed().as_secs_f64()
+            );
+        }
+    }
+
+    /// Stop everything after a failure; the error to return.
+    async fn abort(mut self, msg: String) -> anyhow::Error {
+        self.fleet.shutdown(Duration::from_secs(3)).await;
+        let plant = &self.fleet.procs[0];
         let tail = plant.last_log_lines(8).join("\n    ");
-        drop(clock_sub);
-        let _ = session.close().await;
-        bail!(
+        self.link.close().await;
+        anyhow!(
             "run failed: {msg}\n  last plant log lines:\n    {tail}\n  logs in {}",
-            run_dir.display()
-        );
+            self.run_dir.display()
+        )
     }
 
-    if !dispatches.is_empty() {
+    /// The plant finished: write the capt dispatches, let the agents leave,
+    /// stop the rest and write the summary.
+    async fn finish(
+        mut self,
+        plant_stdout: tokio::task::JoinHandle<String>,
+        wall_time_s: f64,
+    ) -> Result<RunResult> {
+        let capt_refused = self.write_dispatches()?;
+        // The plant finished: agents leave on their own when it is gone.
+        let agents_done = self
+            .fleet
+            .wait_for(|n| n.starts_with("agent-"), Duration::from_secs(10))
+            .await;
+        self.fleet.shutdown(Duration::from_secs(5)).await;
+        self.link.close().await;
+
+        let stdout = plant_stdout.await.unwrap_or_default();
+        let report = parse_report(&stdout, &self.run_dir)?;
+        let mut summary = Summary::from_report(
+            &self.scenario.name,
+            &report,
+            wall_time_s,
+            &self.run_dir.display().to_string(),
+        );
+        self.count_rejections(&mut summary, &report);
+        summary.capt_refused = capt_refused;
+        summary.ok = self.exit_codes(&mut summary, agents_done);
         std::fs::write(
-            run_dir.join("capt-dispatch.json"),
-            serde_json::to_string_pretty(&dispatches)?,
+            self.run_dir.join("summary.json"),
+            serde_json::to_string_pretty(&summary)?,
         )?;
-    }
-    let capt_refused = dispatches.iter().filter(|d| !d.sent).count();
-    if capt_refused > 0 {
-        eprintln!(
-            "warning: {capt_refused} capt step(s) refused (robots would come closer than 2R), see {}",
-            run_dir.join("capt-dispatch.json").display()
-        );
-    }
-    if !capt_steps.is_empty() {
-        eprintln!(
-            "warning: {} capt step(s) never ran (the run ended first)",
-            capt_steps.len()
-        );
+        std::fs::write(self.run_dir.join("agents.txt"), agent_table(&report))?;
+        if !self.opts.no_plot {
+            let telemetry = self.run_dir.join("telemetry.csv");
+            let png = self.run_dir.join("paths.png");
+            match crate::plot::plot_paths(&telemetry, &png, &self.scenario.name) {
+                Ok(()) => {}
+                Err(e) => eprintln!("plot skipped: {e:#}"),
+            }
+        }
+        Ok(RunResult {
+            summary,
+            report,
+            run_dir: self.run_dir,
+        })
     }
 
-    // The plant finished: agents leave on their own when it is gone.
-    let agents_done = fleet
-        .wait_for(|n| n.starts_with("agent-"), Duration::from_secs(10))
-        .await;
-    fleet.shutdown(Duration::from_secs(5)).await;
-    drop(clock_sub);
-    let _ = session.close().await;
+    /// Write `capt-dispatch.json` and warn about refused or unrun capt
+    /// steps; returns the number refused.
+    fn write_dispatches(&self) -> Result<usize> {
+        if !self.dispatches.is_empty() {
+            std::fs::write(
+                self.run_dir.join("capt-dispatch.json"),
+                serde_json::to_string_pretty(&self.dispatches)?,
+            )?;
+        }
+        let capt_refused = self.dispatches.iter().filter(|d| !d.sent).count();
+        if capt_refused > 0 {
+            eprintln!(
+                "warning: {capt_refused} capt step(s) refused (robots would come closer than 2R), see {}",
+                self.run_dir.join("capt-dispatch.json").display()
+            );
+        }
+        if !self.steps.capt.is_empty() {
+            eprintln!(
+                "warning: {} capt step(s) never ran (the run ended first)",
+                self.steps.capt.len()
+            );
+        }
+        Ok(capt_refused)
+    }
 
-    let stdout = stdout_task.await.unwrap_or_default();
+    /// Messages refused by the plant and (from their logs) by the other processes.
+    fn count_rejections(&self, summary: &mut Summary, report: &PlantReport) {
+        summary.rejected_messages.add("plant", &report.rejected);
+        for p in self.fleet.procs.iter().filter(|p| p.name != "plant") {
+            summary.rejected_messages.add_log(&p.name, &p.log);
+        }
+        if summary.rejected_messages.total > 0 {
+            eprintln!(
+                "refused messages: {} ({})",
+                summary.rejected_messages.total,
+                summary
+                    .rejected_messages
+                    .by_class
+                    .iter()
+                    .map(|(c, n)| format!("{c} {n}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
+    }
+
+    /// Every process's exit code into the summary; whether all ended
+    /// cleanly (those killed by the scenario aside) and `agents_done`.
+    fn exit_codes(&self, summary: &mut Summary, agents_done: bool) -> bool {
+        let mut ok = agents_done;
+        for (i, p) in self.fleet.procs.iter().enumerate() {
+            let code = p.status.and_then(|s| s.code()).unwrap_or(-1);
+            if self.killed.contains(&i) {
+                summary
+                    .exit_codes
+                    .push((format!("{} (killed by the scenario)", p.name), code));
+                continue;
+            }
+            if code != 0 {
+                ok = false;
+                eprintln!(
+                    "{} ended with {} — last log lines:\n    {}",
+                    p.name,
+                    p.status
+                        .as_ref()
+                        .map(children::describe)
+                        .unwrap_or_default(),
+                    p.last_log_lines(8).join("\n    ")
+                );
+            }
+            summary.exit_codes.push((p.name.clone(), code));
+        }
+        ok
+    }
+}
+
+/// The plant's report: the last JSON line of its stdout.
+fn parse_report(stdout: &str, run_dir: &Path) -> Result<PlantReport> {
     let last = stdout
         .lines()
         .rev()
@@ -485,71 +781,5 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
                 run_dir.join("plant.log").display()
             )
         })?;
-    let report: PlantReport = serde_json::from_str(last).context("parsing the plant's report")?;
-
-    let mut summary = Summary::from_report(
-        &scenario.name,
-        &report,
-        wall_time_s,
-        &run_dir.display().to_string(),
-    );
-    summary.rejected_messages.add("plant", &report.rejected);
-    for p in fleet.procs.iter().filter(|p| p.name != "plant") {
-        summary.rejected_messages.add_log(&p.name, &p.log);
-    }
-    if summary.rejected_messages.total > 0 {
-        eprintln!(
-            "refused messages: {} ({})",
-            summary.rejected_messages.total,
-            summary
-                .rejected_messages
-                .by_class
-                .iter()
-                .map(|(c, n)| format!("{c} {n}"))
-                .collect::<Vec<_>>()
-                .join(", ")
-        );
-    }
-    summary.capt_refused = capt_refused;
-    let mut ok = agents_done;
-    for (i, p) in fleet.procs.iter().enumerate() {
-        let code = p.status.and_then(|s| s.code()).unwrap_or(-1);
-        if killed.contains(&i) {
-            summary
-                .exit_codes
-                .push((format!("{} (killed by the scenario)", p.name), code));
-            continue;
-        }
-        if code != 0 {
-            ok = false;
-            eprintln!(
-                "{} ended with {} — last log lines:\n    {}",
-                p.name,
-                p.status
-                    .as_ref()
-                    .map(children::describe)
-                    .unwrap_or_default(),
-                p.last_log_lines(8).join("\n    ")
-            );
-        }
-        summary.exit_codes.push((p.name.clone(), code));
-    }
-    summary.ok = ok;
-    std::fs::write(
-        run_dir.join("summary.json"),
-        serde_json::to_string_pretty(&summary)?,
-    )?;
-    std::fs::write(run_dir.join("agents.txt"), agent_table(&report))?;
-    if !opts.no_plot {
-        let telemetry = run_dir.join("telemetry.csv");
-        match crate::plot::plot_paths(&telemetry, &run_dir.join("paths.png"), &scenario.name) {
-            Ok(()) => {}
-            Err(e) => eprintln!("plot skipped: {e:#}"),
-        }
-    }
-    Ok(RunResult {
-        summary,
-        report,
-        run_dir,
-    })
+    serde_json::from_str(last).context("parsing the plant's report")
 }
