@@ -322,170 +322,7 @@ fn main() {
             std::process::exit(2);
         }
     };
-    let result = rt.block_on(async move {
-        match cli.command {
-            Cmd::Demo { agents, run } => {
-                run_and_report(scenarios_dir().join("demo.toml"), Some(agents), run).await
-            }
-            Cmd::Query {
-                what: QueryCmd::Capt { net, request, timeout },
-            } => {
-                println!("{}", query::capt(&operator_net(net), &request, timeout_of(timeout)?).await?);
-                Ok(true)
-            }
-            Cmd::Query {
-                what: QueryCmd::Health { net, timeout },
-            } => {
-                println!("{}", query::health(&operator_net(net), timeout_of(timeout)?).await?);
-                Ok(true)
-            }
-            Cmd::Incident(args) => {
-                let net = operator_net(args.net.clone());
-                println!("{}", incident_cli::send(&net, &args).await?);
-                Ok(true)
-            }
-            Cmd::Formation(args) => {
-                let net = operator_net(args.net.clone());
-                println!("{}", formation_cli::send(&net, &args).await?);
-                Ok(true)
-            }
-            Cmd::Land(args) => {
-                let net = operator_net(args.stop.net.clone());
-                let cmd = stop_cli::land_command(&args)?;
-                println!("{}", stop_cli::send(&net, &args.stop, cmd).await?);
-                Ok(true)
-            }
-            Cmd::Hover(args) => {
-                let net = operator_net(args.net.clone());
-                let cmd = swarm_proto::operator::CommandKind::Hover;
-                println!("{}", stop_cli::send(&net, &args, cmd).await?);
-                Ok(true)
-            }
-            Cmd::Capt {
-                net,
-                goals,
-                radius,
-                v_max,
-                lead,
-                json,
-            } => {
-                let net = operator_net(net);
-                let goals = capt_dispatch::read_goals(&goals)?;
-                let keys = net.keys()?;
-                let session = net.open("swarm-capt").await?;
-                let cache = capt_dispatch::StateCache::new(&session, &keys).await?;
-                let d = capt_dispatch::dispatch(
-                    &session,
-                    &keys,
-                    &cache,
-                    &capt_dispatch::DispatchRequest {
-                        goals: capt_dispatch::Goals::Fixed(goals),
-                        radius_m: radius,
-                        v_max_m_s: v_max,
-                        lead_s: lead,
-                        query_timeout: std::time::Duration::from_secs(30),
-                        state_timeout: std::time::Duration::from_secs(5),
-                    },
-                )
-                .await;
-                let d = match d {
-                    Ok(d) => d,
-                    Err(e) => {
-                        // a refused plan is still shown (with its refusal)
-                        if let (true, Some(r)) = (json, e.downcast_ref::<capt_dispatch::Refused>()) {
-                            println!("{}", serde_json::to_string(&r.0)?);
-                        }
-                        drop(cache);
-                        let _ = session.close().await;
-                        return Err(e);
-                    }
-                };
-                eprintln!(
-                    "capt: {} agents assigned (certified {}, safe {}), start t = {:.2} s, duration {:.2} s, min separation {:.3} m",
-                    d.ids.len(), d.certified, d.safe, d.t0_s, d.duration_s, d.min_separation_m
-                );
-                if json {
-                    println!("{}", serde_json::to_string(&d)?);
-                }
-                drop(cache);
-                let _ = session.close().await;
-                Ok(true)
-            }
-            Cmd::Bench {
-                what:
-                    BenchCmd::Formation {
-                        net,
-                        agents,
-                        duration,
-                        out,
-                    },
-            } => {
-                let table = bench_formation::formation(bench_formation::FormationBench {
-                    net,
-                    agents,
-                    duration_s: duration,
-                    out_root: out,
-                })
-                .await?;
-                println!("{table}");
-                Ok(true)
-            }
-            Cmd::Bench {
-                what: BenchCmd::CaptQuery { robots, reps },
-            } => {
-                println!("{}", bench::capt_query(&robots, reps).await?);
-                Ok(true)
-            }
-            Cmd::Bench {
-                what:
-                    BenchCmd::Lockstep {
-                        net,
-                        agents,
-                        duration,
-                        control_hz,
-                        repeat,
-                        json,
-                        out,
-                    },
-            } => {
-                let rows = bench::lockstep(bench::LockstepBench {
-                    net,
-                    agents,
-                    duration_s: duration,
-                    control_hz,
-                    repeat,
-                    out_root: out,
-                })
-                .await?;
-                let table = bench::lockstep_table(&rows);
-                if json {
-                    eprintln!("{table}");
-                    for r in &rows {
-                        println!("{}", serde_json::to_string(r)?);
-                    }
-                } else {
-                    println!("{table}");
-                }
-                Ok(true)
-            }
-            Cmd::BenchPingPong {
-                net,
-                role,
-                count,
-                payload_bytes,
-            } => {
-                bench::ping_pong_process(&net, role, count, payload_bytes).await?;
-                Ok(true)
-            }
-            Cmd::Up {
-                scenario,
-                agents,
-                run,
-            } => run_and_report(resolve_scenario(&scenario)?, agents, run).await,
-            Cmd::Plan(_) => unreachable!("handled before the runtime starts"),
-        }
-    });
-    match result {
+    match rt.block_on(run_command(cli.command)) {
         Ok(true) => {}
         Ok(false) => {
             eprintln!("error: the run finished but not every process exited cleanly");
@@ -496,4 +333,202 @@ fn main() {
             std::process::exit(1);
         }
     }
+}
+
+/// Run one subcommand (all but `plan`); `Ok(false)` when a run finished
+/// but not every process exited cleanly.
+async fn run_command(command: Cmd) -> Result<bool> {
+    match command {
+        Cmd::Demo { agents, run } => {
+            run_and_report(scenarios_dir().join("demo.toml"), Some(agents), run).await
+        }
+        Cmd::Up {
+            scenario,
+            agents,
+            run,
+        } => run_and_report(resolve_scenario(&scenario)?, agents, run).await,
+        Cmd::Query { what } => query_command(what).await,
+        Cmd::Incident(args) => {
+            let net = operator_net(args.net.clone());
+            println!("{}", incident_cli::send(&net, &args).await?);
+            Ok(true)
+        }
+        Cmd::Formation(args) => {
+            let net = operator_net(args.net.clone());
+            println!("{}", formation_cli::send(&net, &args).await?);
+            Ok(true)
+        }
+        Cmd::Land(args) => {
+            let net = operator_net(args.stop.net.clone());
+            let cmd = stop_cli::land_command(&args)?;
+            println!("{}", stop_cli::send(&net, &args.stop, cmd).await?);
+            Ok(true)
+        }
+        Cmd::Hover(args) => {
+            let net = operator_net(args.net.clone());
+            let cmd = swarm_proto::operator::CommandKind::Hover;
+            println!("{}", stop_cli::send(&net, &args, cmd).await?);
+            Ok(true)
+        }
+        Cmd::Capt {
+            net,
+            goals,
+            radius,
+            v_max,
+            lead,
+            json,
+        } => {
+            let request = CaptStep {
+                radius,
+                v_max,
+                lead,
+            };
+            capt_command(operator_net(net), &goals, request, json).await
+        }
+        Cmd::Bench { what } => bench_command(what).await,
+        Cmd::BenchPingPong {
+            net,
+            role,
+            count,
+            payload_bytes,
+        } => {
+            bench::ping_pong_process(&net, role, count, payload_bytes).await?;
+            Ok(true)
+        }
+        Cmd::Plan(_) => unreachable!("handled before the runtime starts"),
+    }
+}
+
+/// `swarm query capt` / `swarm query health`.
+async fn query_command(what: QueryCmd) -> Result<bool> {
+    match what {
+        QueryCmd::Capt {
+            net,
+            request,
+            timeout,
+        } => {
+            println!(
+                "{}",
+                query::capt(&operator_net(net), &request, timeout_of(timeout)?).await?
+            );
+        }
+        QueryCmd::Health { net, timeout } => {
+            println!(
+                "{}",
+                query::health(&operator_net(net), timeout_of(timeout)?).await?
+            );
+        }
+    }
+    Ok(true)
+}
+
+/// The numbers of a `swarm capt` request (`--radius`, `--v-max`, `--lead`).
+struct CaptStep {
+    radius: f64,
+    v_max: Option<f64>,
+    lead: f64,
+}
+
+/// `swarm capt`: dispatch the live agents to the goals of `goals_file`.
+async fn capt_command(net: NetArgs, goals_file: &Path, step: CaptStep, json: bool) -> Result<bool> {
+    let goals = capt_dispatch::read_goals(goals_file)?;
+    let keys = net.keys()?;
+    let session = net.open("swarm-capt").await?;
+    let cache = capt_dispatch::StateCache::new(&session, &keys).await?;
+    let d = capt_dispatch::dispatch(
+        &session,
+        &keys,
+        &cache,
+        &capt_dispatch::DispatchRequest {
+            goals: capt_dispatch::Goals::Fixed(goals),
+            radius_m: step.radius,
+            v_max_m_s: step.v_max,
+            lead_s: step.lead,
+            query_timeout: std::time::Duration::from_secs(30),
+            state_timeout: std::time::Duration::from_secs(5),
+        },
+    )
+    .await;
+    let d = match d {
+        Ok(d) => d,
+        Err(e) => {
+            // a refused plan is still shown (with its refusal)
+            if let (true, Some(r)) = (json, e.downcast_ref::<capt_dispatch::Refused>()) {
+                println!("{}", serde_json::to_string(&r.0)?);
+            }
+            drop(cache);
+            let _ = session.close().await;
+            return Err(e);
+        }
+    };
+    eprintln!(
+        "capt: {} agents assigned (certified {}, safe {}), start t = {:.2} s, duration {:.2} s, min separation {:.3} m",
+        d.ids.len(), d.certified, d.safe, d.t0_s, d.duration_s, d.min_separation_m
+    );
+    if json {
+        println!("{}", serde_json::to_string(&d)?);
+    }
+    drop(cache);
+    let _ = session.close().await;
+    Ok(true)
+}
+
+/// `swarm bench ...`.
+async fn bench_command(what: BenchCmd) -> Result<bool> {
+    match what {
+        BenchCmd::Formation {
+            net,
+            agents,
+            duration,
+            out,
+        } => {
+            let table = bench_formation::formation(bench_formation::FormationBench {
+                net,
+                agents,
+                duration_s: duration,
+                out_root: out,
+            })
+            .await?;
+            println!("{table}");
+        }
+        BenchCmd::CaptQuery { robots, reps } => {
+            println!("{}", bench::capt_query(&robots, reps).await?);
+        }
+        BenchCmd::Lockstep {
+            net,
+            agents,
+            duration,
+            control_hz,
+            repeat,
+            json,
+            out,
+        } => {
+            let bench = bench::LockstepBench {
+                net,
+                agents,
+                duration_s: duration,
+                control_hz,
+                repeat,
+                out_root: out,
+            };
+            bench_lockstep(bench, json).await?;
+        }
+    }
+    Ok(true)
+}
+
+/// `swarm bench lockstep`: the table on stdout, or with `json` the table on
+/// stderr and one JSON object per swarm size on stdout.
+async fn bench_lockstep(bench: bench::LockstepBench, json: bool) -> Result<()> {
+    let rows = bench::lockstep(bench).await?;
+    let table = bench::lockstep_table(&rows);
+    if json {
+        eprintln!("{table}");
+        for r in &rows {
+            println!("{}", serde_json::to_string(r)?);
+        }
+    } else {
+        println!("{table}");
+    }
+    Ok(())
 }
