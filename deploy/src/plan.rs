@@ -14,11 +14,11 @@ use anyhow::{anyhow, bail, Context, Result};
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+use swarm_core::vehicle::{default_vehicle_dir, MultirotorParams, VehicleSpec};
 use swarm_multirotor::planning::{
     plan, rotor_check, sample_trajectory, Cost, LimitMode, PlanRequest, RefineReport, RotorCheck,
     SolverStats, ThrustLimit, TrajectorySample, Waypoint,
 };
-use swarm_core::vehicle::{default_vehicle_dir, MultirotorParams, VehicleSpec};
 use swarm_proto::trajectory::Trajectory;
 
 /// Speed bound used when neither the file nor the command line gives one, m/s.
@@ -356,6 +356,16 @@ fn pe(e: impl std::fmt::Display) -> anyhow::Error {
     anyhow!("plot: {e}")
 }
 
+/// One line of a panel: its legend, colour and `(t, value)` points.
+type Series = Vec<(String, RGBColor, Vec<(f64, f64)>)>;
+
+/// The time axis shared by the panels, and whether text can be drawn.
+struct Panels {
+    labels: bool,
+    t0: f64,
+    t1: f64,
+}
+
 /// Three panels against time: position, velocity (with `v_max`), thrust
 /// (collective with its limit, or per rotor with `k_η Ω_max²`).
 fn plot(
@@ -386,27 +396,122 @@ fn plot(
     let panels = root.split_evenly((3, 1));
     let t0 = samples.first().map(|s| s.t_s).unwrap_or(0.0);
     let t1 = samples.last().map(|s| s.t_s).unwrap_or(1.0).max(t0 + 1e-6);
+    let axes = Panels { labels, t0, t1 };
+
+    axes.draw(
+        &panels[0],
+        "position [m]",
+        per_axis(samples, |s| s.p_m),
+        None,
+    )?;
+    let mut vel = per_axis(samples, |s| s.v_m_s);
+    vel.push((
+        "|v|".into(),
+        BLACK,
+        samples.iter().map(|s| (s.t_s, norm(s.v_m_s))).collect(),
+    ));
+    axes.draw(
+        &panels[1],
+        "velocity [m/s]",
+        vel,
+        out.limits.v_max_m_s.map(|v| ("v_max".to_string(), v)),
+    )?;
+    match thrust_plot {
+        ThrustPlot::Collective => {
+            let limit = out
+                .limits
+                .thrust_bound_n
+                .unwrap_or(out.limits.vehicle_max_thrust_n);
+            axes.draw(
+                &panels[2],
+                "collective thrust m|a + g e3| [N]",
+                vec![(
+                    "thrust".into(),
+                    MAGENTA,
+                    samples.iter().map(|s| (s.t_s, s.thrust_n)).collect(),
+                )],
+                Some(("thrust limit".into(), limit)),
+            )?;
+        }
+        ThrustPlot::Rotors => {
+            axes.draw(
+                &panels[2],
+                "rotor thrust A^-1 [f, M] [N]",
+                rotor_series(&out.trajectory, samples, params)?,
+                Some(("k_eta Ω_max²".into(), out.limits.rotor_thrust_limit_n)),
+            )?;
+        }
+    }
+    root.present()
+        .map_err(|e| anyhow!("writing {}: {e}", png.display()))?;
+    Ok(())
+}
+
+/// The x, y and z components of `f` against time.
+fn per_axis(samples: &[TrajectorySample], f: fn(&TrajectorySample) -> [f64; 3]) -> Series {
     let axis_colors = [RED, RGBColor(0, 150, 0), BLUE];
     let names = ["x", "y", "z"];
+    (0..3)
+        .map(|k| {
+            (
+                names[k].to_string(),
+                axis_colors[k],
+                samples.iter().map(|s| (s.t_s, f(s)[k])).collect(),
+            )
+        })
+        .collect()
+}
 
-    type Series = Vec<(String, RGBColor, Vec<(f64, f64)>)>;
-    let draw = |panel: &DrawingArea<BitMapBackend, plotters::coord::Shift>,
-                caption: &str,
-                series: Series,
-                limit: Option<(String, f64)>|
-     -> Result<()> {
-        let vals = series
-            .iter()
-            .flat_map(|s| s.2.iter().map(|p| p.1))
-            .chain(limit.iter().map(|l| l.1));
-        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-        for v in vals {
-            lo = lo.min(v);
-            hi = hi.max(v);
+/// Each rotor's feed-forward thrust along the trajectory.
+fn rotor_series(
+    traj: &Trajectory,
+    samples: &[TrajectorySample],
+    params: &MultirotorParams,
+) -> Result<Series> {
+    let mut rotors: Vec<Vec<(f64, f64)>> = vec![Vec::new(); 4];
+    for s in samples {
+        let f = swarm_multirotor::planning::fly::rotor_thrusts(&traj.eval(s.t_s), params)
+            .map_err(|e| anyhow!("rotor thrusts at t = {:.3} s: {e}", s.t_s))?;
+        for (k, r) in rotors.iter_mut().enumerate() {
+            r.push((s.t_s, f[k]));
         }
-        if !lo.is_finite() {
-            (lo, hi) = (-1.0, 1.0);
-        }
+    }
+    let colors = [RED, RGBColor(0, 150, 0), BLUE, MAGENTA];
+    Ok(rotors
+        .into_iter()
+        .enumerate()
+        .map(|(k, pts)| (format!("rotor {k}"), colors[k], pts))
+        .collect())
+}
+
+/// The value range of a panel: its series and its limit line.
+fn value_range(series: &Series, limit: &Option<(String, f64)>) -> (f64, f64) {
+    let vals = series
+        .iter()
+        .flat_map(|s| s.2.iter().map(|p| p.1))
+        .chain(limit.iter().map(|l| l.1));
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in vals {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        (lo, hi) = (-1.0, 1.0);
+    }
+    (lo, hi)
+}
+
+impl Panels {
+    /// One panel: the series, and the limit as a dashed line.
+    fn draw(
+        &self,
+        panel: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>,
+        caption: &str,
+        series: Series,
+        limit: Option<(String, f64)>,
+    ) -> Result<()> {
+        let (labels, t0, t1) = (self.labels, self.t0, self.t1);
+        let (lo, hi) = value_range(&series, &limit);
         let pad = ((hi - lo) * 0.08).max(1e-3);
         let mut b = ChartBuilder::on(panel);
         b.margin(12);
@@ -455,75 +560,7 @@ fn plot(
                 .map_err(pe)?;
         }
         Ok(())
-    };
-    let per_axis = |f: fn(&TrajectorySample) -> [f64; 3]| -> Series {
-        (0..3)
-            .map(|k| {
-                (
-                    names[k].to_string(),
-                    axis_colors[k],
-                    samples.iter().map(|s| (s.t_s, f(s)[k])).collect(),
-                )
-            })
-            .collect()
-    };
-    draw(&panels[0], "position [m]", per_axis(|s| s.p_m), None)?;
-    let mut vel = per_axis(|s| s.v_m_s);
-    vel.push((
-        "|v|".into(),
-        BLACK,
-        samples.iter().map(|s| (s.t_s, norm(s.v_m_s))).collect(),
-    ));
-    draw(
-        &panels[1],
-        "velocity [m/s]",
-        vel,
-        out.limits.v_max_m_s.map(|v| ("v_max".to_string(), v)),
-    )?;
-    match thrust_plot {
-        ThrustPlot::Collective => {
-            let limit = out
-                .limits
-                .thrust_bound_n
-                .unwrap_or(out.limits.vehicle_max_thrust_n);
-            draw(
-                &panels[2],
-                "collective thrust m|a + g e3| [N]",
-                vec![(
-                    "thrust".into(),
-                    MAGENTA,
-                    samples.iter().map(|s| (s.t_s, s.thrust_n)).collect(),
-                )],
-                Some(("thrust limit".into(), limit)),
-            )?;
-        }
-        ThrustPlot::Rotors => {
-            let traj = &out.trajectory;
-            let mut rotors: Vec<Vec<(f64, f64)>> = vec![Vec::new(); 4];
-            for s in samples {
-                let f = swarm_multirotor::planning::fly::rotor_thrusts(&traj.eval(s.t_s), params)
-                    .map_err(|e| anyhow!("rotor thrusts at t = {:.3} s: {e}", s.t_s))?;
-                for (k, r) in rotors.iter_mut().enumerate() {
-                    r.push((s.t_s, f[k]));
-                }
-            }
-            let colors = [RED, RGBColor(0, 150, 0), BLUE, MAGENTA];
-            let series = rotors
-                .into_iter()
-                .enumerate()
-                .map(|(k, pts)| (format!("rotor {k}"), colors[k], pts))
-                .collect();
-            draw(
-                &panels[2],
-                "rotor thrust A^-1 [f, M] [N]",
-                series,
-                Some(("k_eta Ω_max²".into(), out.limits.rotor_thrust_limit_n)),
-            )?;
-        }
     }
-    root.present()
-        .map_err(|e| anyhow!("writing {}: {e}", png.display()))?;
-    Ok(())
 }
 
 #[cfg(test)]
