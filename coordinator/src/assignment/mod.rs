@@ -39,7 +39,7 @@ pub mod kd_tree;
 pub mod multiscale;
 pub mod sparse_shortest_augmenting_path;
 
-use dual_certificate::certify;
+use dual_certificate::{certify, CertificateRound};
 use kd_tree::{squared_distance, KdTree};
 use sparse_shortest_augmenting_path::{SparseSap, NONE};
 
@@ -467,155 +467,265 @@ fn solve_sparse(
     starts: &[[f64; 3]],
     goals: &[[f64; 3]],
     config: &AssignmentConfig,
-    mut tree: KdTree,
+    tree: KdTree,
     initial: Option<(Vec<f64>, usize)>,
     probe: bool,
 ) -> Result<Option<(Assignment, Vec<f64>)>, AssignmentError> {
     let (n, m) = (starts.len(), goals.len());
-    let square = m == n;
     let (initial_v, coarse_levels) = match initial {
         Some((v, levels)) => (Some(v), levels),
         None => (None, 0),
     };
-    let mut sap = SparseSap::new(n, m);
-    let k0 = if is_axis_planar(starts, goals) {
-        config.k_nearest_planar
-    } else {
-        config.k_nearest
-    }
-    .clamp(1, m);
-    let mut k_row = vec![k0; n];
-    let mut buf = Vec::new();
-    let goal_prices = match &initial_v {
-        Some(v) => {
-            sap.v.copy_from_slice(v);
-            prices_of(v, true)
-        }
-        None => vec![0.0; m],
-    };
-    // Candidates: the k goals of smallest reduced cost c_ij - v_j (the
-    // nearest goals when v = 0).
-    tree.set_weights(&goal_prices);
-    let mut row_dual = vec![0.0; n];
-    for (i, s) in starts.iter().enumerate() {
-        priced_candidates(&tree, s, goals, k0, &mut buf);
-        row_dual[i] = buf
-            .iter()
-            .map(|&(j, c)| c - sap.v[j as usize])
-            .fold(f64::INFINITY, f64::min);
-        sap.add_edges(i, &buf);
-    }
-    // Reverse candidates: the robots of smallest reduced cost c_ij - u_i of
-    // each goal (when goals are not much more numerous than robots), so that
-    // no goal is left isolated.
+    let mut solve = SparseSolve::new(
+        starts,
+        goals,
+        config,
+        tree,
+        initial_v.as_deref(),
+        coarse_levels,
+    );
+    let row_dual = solve.add_nearest_candidates();
+    // Reverse candidates when goals are not much more numerous than robots.
     if config.k_reverse > 0 && m <= 4 * n {
-        let mut start_tree = KdTree::new(starts);
-        let row_prices = if initial_v.is_some() {
-            prices_of(&row_dual, true)
+        solve.add_reverse_candidates(&row_dual, initial_v.is_some());
+    }
+    solve.add_seed_edges();
+    solve.start_matching();
+    loop {
+        solve.augment_widening()?;
+        solve.rounds += 1;
+        let (goal_of, round) = solve.certify_round();
+        if probe
+            && solve.rounds == 1
+            && round.violators.len() as f64 > config.multiscale_trigger * n as f64
+        {
+            return Ok(None);
+        }
+        let done = round.violators.is_empty() || solve.rounds >= config.max_rounds;
+        if done {
+            return Ok(Some(solve.finish(goal_of, round)));
+        }
+        solve.add_violators(&round.violators);
+    }
+}
+
+/// The state of one [`solve_sparse`]: the candidate graph, its matching
+/// and duals, and the certificate rounds so far.
+struct SparseSolve<'a> {
+    starts: &'a [[f64; 3]],
+    goals: &'a [[f64; 3]],
+    config: &'a AssignmentConfig,
+    /// The goals, weighted by their prices for the priced queries.
+    tree: KdTree,
+    sap: SparseSap,
+    /// Candidate goals of each robot's nearest-goal query (doubled for
+    /// stuck searches).
+    k_row: Vec<usize>,
+    /// Scratch candidate list.
+    buf: Vec<(u32, f64)>,
+    square: bool,
+    /// Certificate rounds run.
+    rounds: usize,
+    /// Candidate pairs added by the certificate.
+    pairs_added: usize,
+    /// Coarse levels behind the initial duals.
+    coarse_levels: usize,
+}
+
+impl<'a> SparseSolve<'a> {
+    /// An empty candidate graph with the `initial_v` column duals (or zero
+    /// duals), the goal tree weighted by the matching prices.
+    fn new(
+        starts: &'a [[f64; 3]],
+        goals: &'a [[f64; 3]],
+        config: &'a AssignmentConfig,
+        mut tree: KdTree,
+        initial_v: Option<&[f64]>,
+        coarse_levels: usize,
+    ) -> Self {
+        let (n, m) = (starts.len(), goals.len());
+        let mut sap = SparseSap::new(n, m);
+        let k0 = if is_axis_planar(starts, goals) {
+            config.k_nearest_planar
+        } else {
+            config.k_nearest
+        }
+        .clamp(1, m);
+        let goal_prices = match initial_v {
+            Some(v) => {
+                sap.v.copy_from_slice(v);
+                prices_of(v, true)
+            }
+            None => vec![0.0; m],
+        };
+        tree.set_weights(&goal_prices);
+        SparseSolve {
+            starts,
+            goals,
+            config,
+            tree,
+            sap,
+            k_row: vec![k0; n],
+            buf: Vec::new(),
+            square: m == n,
+            rounds: 0,
+            pairs_added: 0,
+            coarse_levels,
+        }
+    }
+
+    /// Candidates: the k goals of smallest reduced cost c_ij - v_j of each
+    /// robot (the nearest goals when v = 0). Returns each robot's smallest
+    /// reduced cost among them (its row dual).
+    fn add_nearest_candidates(&mut self) -> Vec<f64> {
+        let mut row_dual = vec![0.0; self.starts.len()];
+        for (i, s) in self.starts.iter().enumerate() {
+            priced_candidates(&self.tree, s, self.goals, self.k_row[i], &mut self.buf);
+            row_dual[i] = self
+                .buf
+                .iter()
+                .map(|&(j, c)| c - self.sap.v[j as usize])
+                .fold(f64::INFINITY, f64::min);
+            self.sap.add_edges(i, &self.buf);
+        }
+        row_dual
+    }
+
+    /// Reverse candidates: the robots of smallest reduced cost c_ij - u_i
+    /// of each goal (`u` the `row_dual` when `warm`, else zero), so that no
+    /// goal is left isolated.
+    fn add_reverse_candidates(&mut self, row_dual: &[f64], warm: bool) {
+        let n = self.starts.len();
+        let mut start_tree = KdTree::new(self.starts);
+        let row_prices = if warm {
+            prices_of(row_dual, true)
         } else {
             vec![0.0; n]
         };
         start_tree.set_weights(&row_prices);
-        let kr = config.k_reverse.min(n);
-        for (j, g) in goals.iter().enumerate() {
-            priced_candidates(&start_tree, g, starts, kr, &mut buf);
-            for &(i, c) in &buf {
-                sap.add_edges(i as usize, &[(j as u32, c)]);
+        let kr = self.config.k_reverse.min(n);
+        for (j, g) in self.goals.iter().enumerate() {
+            priced_candidates(&start_tree, g, self.starts, kr, &mut self.buf);
+            for &(i, c) in &self.buf {
+                self.sap.add_edges(i as usize, &[(j as u32, c)]);
             }
         }
     }
-    // Seed edges: a greedy matching of each robot to its free goal of
-    // smallest reduced cost, so that the candidate graph always has a
-    // perfect matching (no search gets stuck).
-    for (i, s) in starts.iter().enumerate() {
-        if let Some((j, _)) = tree.weighted_nearest(s) {
-            sap.add_edges(i, &[(j as u32, squared_distance(s, &goals[j]))]);
-            tree.set_weight(j, f64::INFINITY);
+
+    /// Seed edges: a greedy matching of each robot to its free goal of
+    /// smallest reduced cost, so that the candidate graph always has a
+    /// perfect matching (no search gets stuck).
+    fn add_seed_edges(&mut self) {
+        for (i, s) in self.starts.iter().enumerate() {
+            if let Some((j, _)) = self.tree.weighted_nearest(s) {
+                self.sap
+                    .add_edges(i, &[(j as u32, squared_distance(s, &self.goals[j]))]);
+                self.tree.set_weight(j, f64::INFINITY);
+            }
         }
     }
-    sap.init_greedy();
-    sap.augmenting_row_reduction(config.row_reduction_passes);
-    let mut rounds = 0;
-    let mut pairs_added = 0;
-    loop {
-        // Safety net: widen the candidates of stuck searches (in reduced
-        // cost for the current duals).
-        while let Err(stuck) = sap.augment_all() {
+
+    /// Greedy start and augmenting row reduction.
+    fn start_matching(&mut self) {
+        self.sap.init_greedy();
+        self.sap
+            .augmenting_row_reduction(self.config.row_reduction_passes);
+    }
+
+    /// Forget the matching and duals and start again on the enlarged graph.
+    fn restart_matching(&mut self) {
+        self.sap.reset();
+        self.start_matching();
+    }
+
+    /// Augment every free row. Safety net: widen the candidates of stuck
+    /// searches (in reduced cost for the current duals) until all are
+    /// matched.
+    fn augment_widening(&mut self) -> Result<(), AssignmentError> {
+        let m = self.goals.len();
+        while let Err(stuck) = self.sap.augment_all() {
             let mut added = 0;
-            tree.set_weights(&prices_of(&sap.v, square));
+            self.tree.set_weights(&prices_of(&self.sap.v, self.square));
             for &r in &stuck {
-                k_row[r] = (2 * k_row[r]).min(m);
-                priced_candidates(&tree, &starts[r], goals, k_row[r], &mut buf);
-                added += sap.add_edges(r, &buf);
+                self.k_row[r] = (2 * self.k_row[r]).min(m);
+                priced_candidates(
+                    &self.tree,
+                    &self.starts[r],
+                    self.goals,
+                    self.k_row[r],
+                    &mut self.buf,
+                );
+                added += self.sap.add_edges(r, &self.buf);
             }
             if added == 0 {
                 // Cannot happen with M >= N (a row with all M candidates
                 // always reaches a free goal); never loop forever.
                 return Err(AssignmentError::NoPerfectMatching);
             }
-            if square {
-                sap.repair(&stuck);
+            if self.square {
+                self.sap.repair(&stuck);
             } else {
-                sap.reset();
-                sap.init_greedy();
-                sap.augmenting_row_reduction(config.row_reduction_passes);
+                self.restart_matching();
             }
         }
-        rounds += 1;
-        let goal_of: Vec<usize> = sap.row_to_col.iter().map(|&j| j as usize).collect();
+        Ok(())
+    }
+
+    /// The current matching and its certificate over all pairs.
+    fn certify_round(&mut self) -> (Vec<usize>, CertificateRound) {
+        let goal_of: Vec<usize> = self.sap.row_to_col.iter().map(|&j| j as usize).collect();
         let round = certify(
-            starts,
-            goals,
-            &mut tree,
+            self.starts,
+            self.goals,
+            &mut self.tree,
             &goal_of,
-            &sap.v,
-            config.max_added_per_row.max(1),
+            &self.sap.v,
+            self.config.max_added_per_row.max(1),
         );
-        let gap = round.primal - round.lower_bound;
-        if probe
-            && rounds == 1
-            && round.violators.len() as f64 > config.multiscale_trigger * n as f64
-        {
-            return Ok(None);
-        }
-        let done = round.violators.is_empty() || rounds >= config.max_rounds;
-        if done {
-            let a = Assignment {
-                goal_of,
-                cost: round.primal,
-                certificate: Certificate {
-                    certified: round.certified(),
-                    rounds,
-                    pairs_added,
-                    candidate_pairs: sap.edge_count(),
-                    max_violation: round.max_violation,
-                    lower_bound: round.lower_bound,
-                    gap,
-                    solver: SolverKind::Sparse,
-                    searches: sap.searches,
-                    scanned_columns: sap.scans,
-                    coarse_levels,
-                },
-            };
-            return Ok(Some((a, sap.v)));
-        }
-        let mut rows = Vec::with_capacity(round.violators.len());
-        for (r, edges) in &round.violators {
-            pairs_added += sap.add_edges(*r, edges);
+        (goal_of, round)
+    }
+
+    /// Add the certificate's violating pairs and re-solve the rows they
+    /// belong to.
+    fn add_violators(&mut self, violators: &[(usize, Vec<(u32, f64)>)]) {
+        let mut rows = Vec::with_capacity(violators.len());
+        for (r, edges) in violators {
+            self.pairs_added += self.sap.add_edges(*r, edges);
             rows.push(*r);
         }
-        if square {
+        if self.square {
             // Warm start: keep duals and the other rows' matches, release
             // the violated rows.
-            sap.release(&rows);
+            self.sap.release(&rows);
         } else {
             // M > N: a warm start would have to raise the duals of freed
             // goals to 0 (cascading); re-solving the enlarged sparse problem
             // from zero duals is simpler and as fast in practice.
-            sap.reset();
-            sap.init_greedy();
-            sap.augmenting_row_reduction(config.row_reduction_passes);
+            self.restart_matching();
         }
+    }
+
+    /// The assignment of the last round, and the final column duals.
+    fn finish(self, goal_of: Vec<usize>, round: CertificateRound) -> (Assignment, Vec<f64>) {
+        let gap = round.primal - round.lower_bound;
+        let a = Assignment {
+            goal_of,
+            cost: round.primal,
+            certificate: Certificate {
+                certified: round.certified(),
+                rounds: self.rounds,
+                pairs_added: self.pairs_added,
+                candidate_pairs: self.sap.edge_count(),
+                max_violation: round.max_violation,
+                lower_bound: round.lower_bound,
+                gap,
+                solver: SolverKind::Sparse,
+                searches: self.sap.searches,
+                scanned_columns: self.sap.scans,
+                coarse_levels: self.coarse_levels,
+            },
+        };
+        (a, self.sap.v)
     }
 }
 
