@@ -16,3 +16,8 @@ pub mod control;
 pub mod estimation;
 pub mod planning;
 pub mod reference;
+
+/// All three components finite.
+pub(crate) fn finite3(a: &[f64; 3]) -> bool {
+    a.iter().all(|x| x.is_finite())
+}

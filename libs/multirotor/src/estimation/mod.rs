@@ -12,8 +12,6 @@ pub mod ukf;
 
 #[cfg(test)]
 mod sim;
-#[cfg(test)]
-mod ukf_tests;
 
 pub use health::{Health, HealthConfig};
 pub use ukf::{

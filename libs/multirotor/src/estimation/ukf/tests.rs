@@ -1,4 +1,5 @@
-//! Scenario tests of the UKF against the truth simulator in [`super::sim`].
+//! Scenario tests of the UKF against the truth simulator in
+//! [`crate::estimation::sim`].
 //!
 //! Run with `--release` (the 60 s scenarios are slow at opt-level 1). Each
 //! scenario is seeded, so a failure is reproducible; the tolerances are the
@@ -10,10 +11,10 @@ use rand_chacha::ChaCha8Rng;
 use swarm_core::so3;
 use swarm_proto::plant_to_agent::{BaroSample, GpsSample, ImuSample, MocapSample};
 
-use super::chi2::chi2_quantile;
-use super::health::{Health, HealthConfig};
-use super::sim::{Sensors, SimNoise, Trajectory, Truth, G};
-use super::ukf::*;
+use super::*;
+use crate::estimation::chi2::chi2_quantile;
+use crate::estimation::health::{Health, HealthConfig};
+use crate::estimation::sim::{Sensors, SimNoise, Trajectory, Truth, G};
 
 #[derive(Clone)]
 struct Scenario {
