@@ -28,6 +28,7 @@ use super::time_allocation::{
     initial_times, refine_times, required_time_scale, within_limits, DynamicLimits, RefineOptions,
     RefineReport,
 };
+use crate::finite3;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{PI, TAU};
 use swarm_core::G;
@@ -174,10 +175,6 @@ fn invalid(msg: impl Into<String>) -> PlanError {
     PlanError::InvalidRequest(msg.into())
 }
 
-fn finite3(p: &[f64; 3]) -> bool {
-    p.iter().all(|x| x.is_finite())
-}
-
 fn positive(name: &str, v: Option<f64>) -> Result<(), PlanError> {
     match v {
         Some(x) if !(x.is_finite() && x > 0.0) => {
@@ -212,7 +209,23 @@ fn unwrap_yaws(wps: &[Waypoint]) -> Vec<Option<f64>> {
 }
 
 /// Validate `req` and check the infeasibilities visible without solving.
+/// The checks run in a fixed order and the first problem found is returned.
 fn validate(req: &PlanRequest) -> Result<(), PlanError> {
+    validate_waypoints(req)?;
+    validate_timing(req)?;
+    validate_tuning(req)?;
+    validate_boundary_finite(req)?;
+    if let Some(t) = req.thrust {
+        validate_thrust(&t)?;
+    }
+    if let Some(b) = req.workspace_box {
+        validate_workspace_box(&b, &req.waypoints)?;
+    }
+    check_boundary_limits(req)
+}
+
+/// Waypoint count, finiteness, fixed ends.
+fn validate_waypoints(req: &PlanRequest) -> Result<(), PlanError> {
     let n = req.waypoints.len();
     if n < 2 {
         return Err(invalid(format!("need at least 2 waypoints, got {n}")));
@@ -234,6 +247,13 @@ fn validate(req: &PlanRequest) -> Result<(), PlanError> {
     if req.waypoints[0].free || req.waypoints[n - 1].free {
         return Err(invalid("the first and last waypoints cannot be free"));
     }
+    Ok(())
+}
+
+/// Segment times, or the speed and acceleration limits that allocate them;
+/// positive limits.
+fn validate_timing(req: &PlanRequest) -> Result<(), PlanError> {
+    let n = req.waypoints.len();
     if let Some(t) = &req.segment_times_s {
         if t.len() != n - 1 {
             return Err(invalid(format!(
@@ -255,6 +275,11 @@ fn validate(req: &PlanRequest) -> Result<(), PlanError> {
     positive("v_max_m_s", req.v_max_m_s)?;
     positive("a_max_m_s2", req.a_max_m_s2)?;
     positive("corridor_half_width_m", req.corridor_half_width_m)?;
+    Ok(())
+}
+
+/// Start time, yaw weight, sampling and refinement options.
+fn validate_tuning(req: &PlanRequest) -> Result<(), PlanError> {
     if !(req.t0_s.is_finite()) {
         return Err(invalid("t0_s must be finite"));
     }
@@ -274,6 +299,11 @@ fn validate(req: &PlanRequest) -> Result<(), PlanError> {
     if !(r.rel_tol.is_finite() && r.rel_tol >= 0.0) {
         return Err(invalid("refine.rel_tol must be >= 0"));
     }
+    Ok(())
+}
+
+/// Both boundary states finite.
+fn validate_boundary_finite(req: &PlanRequest) -> Result<(), PlanError> {
     for (name, e) in [("start", &req.boundary.start), ("end", &req.boundary.end)] {
         if !(finite3(&e.velocity_m_s)
             && finite3(&e.acceleration_m_s2)
@@ -283,38 +313,48 @@ fn validate(req: &PlanRequest) -> Result<(), PlanError> {
             return Err(invalid(format!("boundary.{name} must be finite")));
         }
     }
-    if let Some(t) = req.thrust {
-        if !(t.mass_kg.is_finite() && t.mass_kg > 0.0) {
-            return Err(invalid("thrust.mass_kg must be > 0"));
-        }
-        if !(t.max_thrust_n.is_finite() && t.max_thrust_n > 0.0) {
-            return Err(invalid("thrust.max_thrust_n must be > 0"));
-        }
-        let hover = t.mass_kg * G;
-        if t.max_thrust_n < hover {
-            return Err(PlanError::ThrustBelowHover {
-                max_thrust_n: t.max_thrust_n,
-                hover_n: hover,
+    Ok(())
+}
+
+/// Positive mass and thrust, and enough thrust to hover.
+fn validate_thrust(t: &ThrustLimit) -> Result<(), PlanError> {
+    if !(t.mass_kg.is_finite() && t.mass_kg > 0.0) {
+        return Err(invalid("thrust.mass_kg must be > 0"));
+    }
+    if !(t.max_thrust_n.is_finite() && t.max_thrust_n > 0.0) {
+        return Err(invalid("thrust.max_thrust_n must be > 0"));
+    }
+    let hover = t.mass_kg * G;
+    if t.max_thrust_n < hover {
+        return Err(PlanError::ThrustBelowHover {
+            max_thrust_n: t.max_thrust_n,
+            hover_n: hover,
+        });
+    }
+    Ok(())
+}
+
+/// A non-empty finite box containing every fixed waypoint.
+fn validate_workspace_box(b: &BoxBounds, waypoints: &[Waypoint]) -> Result<(), PlanError> {
+    if !(finite3(&b.min_m) && finite3(&b.max_m)) || (0..3).any(|a| b.min_m[a] >= b.max_m[a]) {
+        return Err(invalid(
+            "workspace_box needs finite min_m < max_m on every axis",
+        ));
+    }
+    for (i, w) in waypoints.iter().enumerate() {
+        if !w.free && !b.contains(w.p_m) {
+            return Err(PlanError::WaypointOutsideBox {
+                index: i,
+                p_m: w.p_m,
             });
         }
     }
-    if let Some(b) = req.workspace_box {
-        if !(finite3(&b.min_m) && finite3(&b.max_m)) || (0..3).any(|a| b.min_m[a] >= b.max_m[a]) {
-            return Err(invalid(
-                "workspace_box needs finite min_m < max_m on every axis",
-            ));
-        }
-        for (i, w) in req.waypoints.iter().enumerate() {
-            if !w.free && !b.contains(w.p_m) {
-                return Err(PlanError::WaypointOutsideBox {
-                    index: i,
-                    p_m: w.p_m,
-                });
-            }
-        }
-    }
-    // Boundary states against the bounds (the trajectory's two ends are
-    // fixed by them, so the QP does not sample there).
+    Ok(())
+}
+
+/// Boundary states against the bounds (the trajectory's two ends are
+/// fixed by them, so the QP does not sample there).
+fn check_boundary_limits(req: &PlanRequest) -> Result<(), PlanError> {
     for (end, e) in [("start", &req.boundary.start), ("end", &req.boundary.end)] {
         let check = |fam, value: f64, bound: f64, what: &str| {
             if value > bound {
