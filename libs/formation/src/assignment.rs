@@ -134,108 +134,166 @@ fn key_cmp(e1: f64, p1: &Vector3<f64>, e2: f64, p2: &Vector3<f64>) -> Ordering {
         .then(p1.z.total_cmp(&p2.z))
 }
 
+/// The neighbours claiming slot `s`.
+fn holders(peers: &[Peer], s: u32) -> impl Iterator<Item = &Peer> {
+    peers.iter().filter(move |q| q.slot == Some(s))
+}
+
 impl SlotChoice {
+    /// Apply the slot rules in order; the first that changes the claim ends
+    /// the step.
     pub fn step(&mut self, cx: &SlotContext) -> SlotEvents {
-        let mut ev = SlotEvents::default();
         let layout = cx.offsets.len();
         let layout_u = layout as u32;
-        let holders = |s: u32| cx.peers.iter().filter(move |q| q.slot == Some(s));
 
         // 1. swap commit, on the two published messages
-        if let (Some(me), Some(a)) = (cx.published, self.claim) {
-            if let (Some(pa), Some(b)) = (me.slot, me.proposal) {
-                if pa == a && b < layout_u && a < layout_u {
-                    let hb: Vec<&Peer> = holders(b).collect();
-                    if hb.len() == 1
-                        && hb[0].proposal == Some(a)
-                        && hb[0].layout_n == layout_u
-                        && holders(a).next().is_none()
-                    {
-                        self.claim = Some(b);
-                        self.proposal = None;
-                        ev.swapped = true;
-                        return ev;
-                    }
-                }
-            }
+        if let Some(ev) = self.commit_swap(cx) {
+            return ev;
         }
 
         // 2. conflict: the smaller published key keeps the slot
-        if let (Some(a), Some(me)) = (self.claim, cx.published) {
-            if me.slot == Some(a) {
-                let lost = holders(a).any(|q| {
-                    key_cmp(q.slot_error_m, &q.p, me.slot_error_m, &me.p) == Ordering::Less
-                });
-                // 2b. the same for a claimant out of range, known from the
-                // tables: its announcement is the best of slot `a` and lies
-                // farther than anything this robot could have been at
-                let remote = cx.occupancy.best(a).is_some_and(|e| {
-                    e.age_s <= cx.remote_max_age_s && {
-                        let reach = cx.sensing_range_m + cx.speed_bound_mps * e.age_s;
-                        (e.p - cx.p).norm() > reach
-                            && key_cmp(e.error_m, &e.p, me.slot_error_m, &me.p) == Ordering::Less
-                    }
-                });
-                if lost || remote {
-                    self.claim = Some(self.pick_free(cx, cx.n_est + 1, Some(a)));
-                    self.proposal = None;
-                    ev.lost_conflict = true;
-                    return ev;
-                }
-            }
+        if let Some(ev) = self.resolve_conflict(cx) {
+            return ev;
         }
 
         // 3. no claim, or a claim outside a settled layout
         let settled = layout == cx.n_est;
-        match self.claim {
-            None => {
-                self.claim = Some(self.pick_free(cx, cx.n_est + 1, None));
-                self.proposal = None;
-                ev.repicked = true;
-                return ev;
-            }
-            Some(a) if settled && a >= layout_u => {
-                self.claim = Some(self.pick_free(cx, layout, Some(a)));
-                self.proposal = None;
-                ev.repicked = true;
-                return ev;
-            }
-            _ => {}
+        if let Some(ev) = self.repick(cx, settled) {
+            return ev;
         }
         let a = self.claim.unwrap_or(0);
         if a >= layout_u {
             // waiting for the layout to catch up with the group size
             self.proposal = None;
-            return ev;
+            return SlotEvents::default();
         }
 
         // 4. a nearer free slot of a settled layout
+        if let Some(ev) = self.move_to_free(cx, a, settled) {
+            return ev;
+        }
+
+        // 5. proposal: the best strictly improving swap with a unique holder
+        self.proposal = Self::best_proposal(cx, a);
+        SlotEvents::default()
+    }
+
+    /// Rule 1: both sides published the swap (each proposes the other's
+    /// slot) and nobody else holds either slot: take the proposed slot.
+    fn commit_swap(&mut self, cx: &SlotContext) -> Option<SlotEvents> {
+        let layout_u = cx.offsets.len() as u32;
+        let (Some(me), Some(a)) = (cx.published, self.claim) else {
+            return None;
+        };
+        let (Some(pa), Some(b)) = (me.slot, me.proposal) else {
+            return None;
+        };
+        if pa == a && b < layout_u && a < layout_u {
+            let hb: Vec<&Peer> = holders(cx.peers, b).collect();
+            if hb.len() == 1
+                && hb[0].proposal == Some(a)
+                && hb[0].layout_n == layout_u
+                && holders(cx.peers, a).next().is_none()
+            {
+                self.claim = Some(b);
+                self.proposal = None;
+                return Some(SlotEvents {
+                    swapped: true,
+                    ..SlotEvents::default()
+                });
+            }
+        }
+        None
+    }
+
+    /// Rule 2: a neighbour (or, 2b, a remote claimant known from the
+    /// tables) holds the own published slot with a smaller key: re-pick.
+    fn resolve_conflict(&mut self, cx: &SlotContext) -> Option<SlotEvents> {
+        let (Some(a), Some(me)) = (self.claim, cx.published) else {
+            return None;
+        };
+        if me.slot != Some(a) {
+            return None;
+        }
+        let lost = holders(cx.peers, a)
+            .any(|q| key_cmp(q.slot_error_m, &q.p, me.slot_error_m, &me.p) == Ordering::Less);
+        // 2b. the same for a claimant out of range, known from the
+        // tables: its announcement is the best of slot `a` and lies
+        // farther than anything this robot could have been at
+        let remote = cx.occupancy.best(a).is_some_and(|e| {
+            e.age_s <= cx.remote_max_age_s && {
+                let reach = cx.sensing_range_m + cx.speed_bound_mps * e.age_s;
+                (e.p - cx.p).norm() > reach
+                    && key_cmp(e.error_m, &e.p, me.slot_error_m, &me.p) == Ordering::Less
+            }
+        });
+        if lost || remote {
+            self.claim = Some(self.pick_free(cx, cx.n_est + 1, Some(a)));
+            self.proposal = None;
+            return Some(SlotEvents {
+                lost_conflict: true,
+                ..SlotEvents::default()
+            });
+        }
+        None
+    }
+
+    /// Rule 3: no claim, or a claim outside a settled layout: pick a free
+    /// slot.
+    fn repick(&mut self, cx: &SlotContext, settled: bool) -> Option<SlotEvents> {
+        let layout = cx.offsets.len();
+        let layout_u = layout as u32;
+        let claim = match self.claim {
+            None => self.pick_free(cx, cx.n_est + 1, None),
+            Some(a) if settled && a >= layout_u => self.pick_free(cx, layout, Some(a)),
+            _ => return None,
+        };
+        self.claim = Some(claim);
+        self.proposal = None;
+        Some(SlotEvents {
+            repicked: true,
+            ..SlotEvents::default()
+        })
+    }
+
+    /// Rule 4: in a settled layout, move to a free slot nearer than the
+    /// claim `a` by more than the hysteresis.
+    fn move_to_free(&mut self, cx: &SlotContext, a: u32, settled: bool) -> Option<SlotEvents> {
+        let layout = cx.offsets.len();
         let d2 = |k: usize| (cx.p - (cx.center + cx.offsets[k])).norm_squared();
         let mine = d2(a as usize);
         let best_free = (0..layout)
             .filter(|&k| k as u32 != a && !cx.occupancy.contains(k as u32))
-            .filter(|&k| holders(k as u32).next().is_none())
+            .filter(|&k| holders(cx.peers, k as u32).next().is_none())
             .map(|k| (k, d2(k)))
             .min_by(|x, y| x.1.total_cmp(&y.1).then(x.0.cmp(&y.0)));
         if let Some((k, dk)) = best_free.filter(|_| settled) {
             if dk < mine - cx.hysteresis_m2 {
                 self.claim = Some(k as u32);
                 self.proposal = None;
-                ev.moved_to_free = true;
-                return ev;
+                return Some(SlotEvents {
+                    moved_to_free: true,
+                    ..SlotEvents::default()
+                });
             }
         }
+        None
+    }
 
-        // 5. proposal: the best strictly improving swap with a unique holder
-        self.proposal = None;
-        let Some(me) = cx.published else {
-            return ev;
-        };
+    /// Rule 5: the slot of the best strictly improving swap with a unique
+    /// holder of the same layout (`None` before the first publication).
+    fn best_proposal(cx: &SlotContext, a: u32) -> Option<u32> {
+        let layout_u = cx.offsets.len() as u32;
+        let me = cx.published?;
         let sa = cx.offsets[a as usize];
         let mut best: Option<(f64, &Peer)> = None;
         for q in cx.peers {
             let Some(b) = q.slot else { continue };
-            if b == a || b >= layout_u || q.layout_n != layout_u || holders(b).count() != 1 {
+            if b == a
+                || b >= layout_u
+                || q.layout_n != layout_u
+                || holders(cx.peers, b).count() != 1
+            {
                 continue;
             }
             let gain = 2.0 * (me.p - q.p).dot(&(cx.offsets[b as usize] - sa));
@@ -254,8 +312,7 @@ impl SlotChoice {
                 best = Some((gain, q));
             }
         }
-        self.proposal = best.and_then(|(_, q)| q.slot);
-        ev
+        best.and_then(|(_, q)| q.slot)
     }
 
     /// The free slot nearest to the robot among `0 … limit−1` (free: in no

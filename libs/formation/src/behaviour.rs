@@ -141,6 +141,29 @@ struct Nb {
     msg: NeighbourState,
 }
 
+/// The centre estimate of one step (step 2).
+#[derive(Debug, Clone, Copy)]
+struct Centre {
+    /// Estimated formation centre `ĉ`, m.
+    c_hat: Vector3<f64>,
+    /// Its velocity `ĉ̇`, m/s.
+    c_vel: Vector3<f64>,
+    /// Its acceleration, the feed-forward, m/s².
+    a_ff: Vector3<f64>,
+}
+
+/// The slot claim of one step (step 4).
+#[derive(Debug, Clone, Copy)]
+struct Claim {
+    events: SlotEvents,
+    /// The claim, if it lies in the current layout.
+    slot: Option<u32>,
+    /// `ĉ + σ_slot`, m.
+    target: Option<Vector3<f64>>,
+    /// Distance to `target`, m (`NO_SLOT_ERROR_M` without a slot).
+    error_m: f64,
+}
+
 fn v3(a: [f64; 3]) -> Vector3<f64> {
     Vector3::new(a[0], a[1], a[2])
 }
@@ -279,10 +302,77 @@ impl FormationBehaviour {
         own: &OwnState,
         neighbours: &[NeighbourState],
     ) -> FormationOutput {
-        let cfg = &self.config;
         let dt = if dt.is_finite() && dt > 0.0 { dt } else { 0.0 };
+        let own = self.sanitised_own(t, own);
+
+        // 1. neighbours: valid, fresh, not own, within range; canonical order
+        let (nbs, dropped) = self.usable_neighbours(t, &own, neighbours);
+
+        // 2. centre estimate
+        let centre = self.estimate_center(t, dt, &own, &nbs);
+
+        // 3. group size and layout
+        let n_est = self.update_group(dt, &nbs);
+        let layout_n = self.layout.n();
+
+        // 4. slot claim
+        let claim = self.claim_slot(&own, &centre, n_est, layout_n, &nbs);
+
+        // 5. formation law. A follower that hears nobody has no relative
+        // information and hovers; while the layout disagrees with the group
+        // count (robots joining, leaving, re-picking) everyone holds, so the
+        // group does not scatter towards the slots of a wrong layout.
+        let isolated = nbs.is_empty() && matches!(self.role, Role::Follower);
+        let settled = layout_n == n_est;
+        let target = claim.target.filter(|_| !isolated && settled);
+        let separation = self.separation(claim.slot, layout_n, &own, &nbs);
+        let u_des = self
+            .controller
+            .desired_acceleration(&own, target, centre.c_vel, separation)
+            + centre.a_ff;
+
+        // 6. safety filter on relative states
+        let rel: Vec<Relative> = nbs
+            .iter()
+            .map(|n| Relative {
+                dp: own.p - n.p_now,
+                dv: own.v - n.v,
+            })
+            .collect();
+        let (u, filter) = self.safety.filter(u_des, &rel);
+
+        // 7. outputs
+        let reference = FlatOutputs {
+            p: own.p,
+            v: own.v,
+            a: u,
+            yaw: self.formation.yaw_rad,
+            ..Default::default()
+        };
+        let publish = self.message(t, &own, &centre, claim.error_m, layout_n);
+        self.published = Some(publish.clone());
+        FormationOutput {
+            reference,
+            publish,
+            status: FormationStatus {
+                slot: claim.slot,
+                layout_n,
+                group_estimate: n_est,
+                target,
+                center: centre.c_hat,
+                neighbours_used: nbs.len(),
+                neighbours_dropped: dropped,
+                filter,
+                events: claim.events,
+            },
+        }
+    }
+
+    /// The own state if finite (remembering its position), else a hover at
+    /// the last good position.
+    fn sanitised_own(&mut self, t: f64, own: &OwnState) -> OwnState {
         let own_ok = own.p.iter().chain(own.v.iter()).all(|x| x.is_finite()) && t.is_finite();
-        let own = if own_ok {
+        if own_ok {
             self.last_p = own.p;
             *own
         } else {
@@ -290,9 +380,18 @@ impl FormationBehaviour {
                 p: self.last_p,
                 v: Vector3::zeros(),
             }
-        };
+        }
+    }
 
-        // 1. neighbours: valid, fresh, not own, within range; canonical order
+    /// Step 1: the valid, fresh, foreign, in-range neighbours, extrapolated
+    /// to `t` and sorted canonically, and the number dropped.
+    fn usable_neighbours(
+        &self,
+        t: f64,
+        own: &OwnState,
+        neighbours: &[NeighbourState],
+    ) -> (Vec<Nb>, usize) {
+        let cfg = &self.config;
         let mut nbs: Vec<Nb> = Vec::with_capacity(neighbours.len());
         let mut dropped = 0;
         for m in neighbours {
@@ -329,8 +428,13 @@ impl FormationBehaviour {
             });
         }
         nbs.sort_by(|a, b| msg_cmp(&a.msg, &b.msg));
+        (nbs, dropped)
+    }
 
-        // 2. centre estimate
+    /// Step 2: leaders take the reference, followers run consensus; falls
+    /// back to the own position at rest before the first estimate.
+    fn estimate_center(&mut self, t: f64, dt: f64, own: &OwnState, nbs: &[Nb]) -> Centre {
+        let cfg = &self.config;
         match &self.role {
             Role::Leader { path } => {
                 let (c, v, a) = match path {
@@ -353,8 +457,13 @@ impl FormationBehaviour {
         }
         let (c_hat, c_vel) = self.center.get().unwrap_or((own.p, Vector3::zeros()));
         let a_ff = self.center.acceleration();
+        Centre { c_hat, c_vel, a_ff }
+    }
 
-        // 3. group size and layout
+    /// Step 3: the occupancy table and the layout; returns the group-size
+    /// estimate `n̂`.
+    fn update_group(&mut self, dt: f64, nbs: &[Nb]) -> usize {
+        let cfg = &self.config;
         let own_claim = self.published.as_ref().and_then(|m| {
             let c = m.slot.filter(|_| m.slot == self.slots.claim)?;
             Some((c, v3(m.p), m.slot_error_m))
@@ -372,9 +481,21 @@ impl FormationBehaviour {
         if self.layout.step(dt, cfg.layout_hold_s, n_est) {
             self.offsets = self.formation.offsets(self.layout.n());
         }
-        let layout_n = self.layout.n();
+        n_est
+    }
 
-        // 4. slot claim
+    /// Step 4: run the slot-claim rules and enter the own claim in the
+    /// occupancy table.
+    fn claim_slot(
+        &mut self,
+        own: &OwnState,
+        centre: &Centre,
+        n_est: usize,
+        layout_n: usize,
+        nbs: &[Nb],
+    ) -> Claim {
+        let cfg = &self.config;
+        let c_hat = centre.c_hat;
         let peers: Vec<Peer> = nbs
             .iter()
             .map(|n| Peer {
@@ -401,7 +522,7 @@ impl FormationBehaviour {
             occupancy: &self.occupancy,
             hysteresis_m2: cfg.swap_hysteresis_m2,
             sensing_range_m: cfg.sensing_range_m,
-            speed_bound_mps: cfg.v_max_mps + c_vel.norm(),
+            speed_bound_mps: cfg.v_max_mps + centre.c_vel.norm(),
             remote_max_age_s: 0.5 * cfg.occupancy_expiry_s,
         });
         let slot = self.slots.claim.filter(|&c| (c as usize) < layout_n);
@@ -417,15 +538,24 @@ impl FormationBehaviour {
                 std::iter::empty(),
             );
         }
+        Claim {
+            events,
+            slot,
+            target: slot_target,
+            error_m: slot_error_m,
+        }
+    }
 
-        // 5. formation law. A follower that hears nobody has no relative
-        // information and hovers; while the layout disagrees with the group
-        // count (robots joining, leaving, re-picking) everyone holds, so the
-        // group does not scatter towards the slots of a wrong layout.
-        let isolated = nbs.is_empty() && matches!(self.role, Role::Follower);
-        let settled = layout_n == n_est;
-        let target = slot_target.filter(|_| !isolated && settled);
-        let separation = match slot {
+    /// Step 5: the mean offset error to the neighbours holding other slots
+    /// of the same layout (zero without a slot or such neighbours).
+    fn separation(
+        &self,
+        slot: Option<u32>,
+        layout_n: usize,
+        own: &OwnState,
+        nbs: &[Nb],
+    ) -> Vector3<f64> {
+        match slot {
             Some(c) => {
                 let sc = self.offsets[c as usize];
                 let terms: Vec<Vector3<f64>> = nbs
@@ -443,59 +573,31 @@ impl FormationBehaviour {
                 }
             }
             None => Vector3::zeros(),
-        };
-        let u_des = self
-            .controller
-            .desired_acceleration(&own, target, c_vel, separation)
-            + a_ff;
+        }
+    }
 
-        // 6. safety filter on relative states
-        let rel: Vec<Relative> = nbs
-            .iter()
-            .map(|n| Relative {
-                dp: own.p - n.p_now,
-                dv: own.v - n.v,
-            })
-            .collect();
-        let (u, filter) = self.safety.filter(u_des, &rel);
-
-        // 7. outputs
-        let reference = FlatOutputs {
-            p: own.p,
-            v: own.v,
-            a: u,
-            yaw: self.formation.yaw_rad,
-            ..Default::default()
-        };
-        let publish = NeighbourState {
+    /// Step 7: the message to publish.
+    fn message(
+        &self,
+        t: f64,
+        own: &OwnState,
+        centre: &Centre,
+        slot_error_m: f64,
+        layout_n: usize,
+    ) -> NeighbourState {
+        NeighbourState {
             schema: SCHEMA_VERSION,
             t,
             p: arr(own.p),
             v: arr(own.v),
-            center_offset: arr(c_hat - own.p),
-            center_velocity: arr(c_vel),
-            center_acceleration: arr(a_ff),
+            center_offset: arr(centre.c_hat - own.p),
+            center_velocity: arr(centre.c_vel),
+            center_acceleration: arr(centre.a_ff),
             slot: self.slots.claim,
             slot_error_m,
             proposal: self.slots.proposal,
             layout_n: layout_n as u32,
             occupied: self.occupancy.table(),
-        };
-        self.published = Some(publish.clone());
-        FormationOutput {
-            reference,
-            publish,
-            status: FormationStatus {
-                slot,
-                layout_n,
-                group_estimate: n_est,
-                target,
-                center: c_hat,
-                neighbours_used: nbs.len(),
-                neighbours_dropped: dropped,
-                filter,
-                events,
-            },
         }
     }
 }
