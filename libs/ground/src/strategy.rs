@@ -22,6 +22,7 @@
 //! when the opponent is closer than `stop_distance_m` ahead.
 
 use std::f64::consts::PI;
+use std::ops::ControlFlow;
 
 use swarm_core::so3::wrap_pi;
 
@@ -29,6 +30,7 @@ use super::astar::NodeGraph;
 use super::calibration::{Calibration, CalibrationConfig};
 use super::field::{point_segment_distance, Field};
 use super::navigation::{NavConfig, Navigator};
+use super::total::predicted_bearing;
 use super::{dist, Pose};
 
 /// The states of the game.
@@ -426,60 +428,17 @@ impl Strategy {
             return Self::stop(self.mode);
         };
         let next_xy = self.graph.nodes_m[next];
+        let v_cap = match inp.opponent_m {
+            Some(o) => match self.guard_leg(t, pose, next_xy, o) {
+                ControlFlow::Continue(v_cap) => v_cap,
+                ControlFlow::Break(out) => return out,
+            },
+            None => self.config.cruise_m_s,
+        };
+        if self.out_of_time(t, pose, next, next_xy, inp.opponent_m) {
+            return Self::stop(self.mode);
+        }
         let c = &self.config;
-        let clearance = c.robot_radius_m + c.opponent_radius_m + c.avoid_margin_m;
-        // Emergency stop: opponent close and roughly where we are heading.
-        let mut v_cap = c.cruise_m_s;
-        if let Some(o) = inp.opponent_m {
-            let d = dist(o, pose.xy());
-            let bearing = wrap_pi((o[1] - pose.y_m).atan2(o[0] - pose.x_m) - pose.theta_rad);
-            let goal_dir =
-                wrap_pi((next_xy[1] - pose.y_m).atan2(next_xy[0] - pose.x_m) - pose.theta_rad);
-            if d < c.stop_distance_m
-                && bearing.abs() < 0.6 * PI
-                && wrap_pi(goal_dir - bearing).abs() < 0.5 * PI
-            {
-                return Self::stop(self.mode);
-            }
-            if d < c.stop_distance_m + 0.3 {
-                v_cap = 0.15;
-            }
-            // Blocked leg: fall back to the last node, drop the target, re-plan.
-            if self.mode != Mode::Avoid
-                && super::opponent::blocks_segment(o, pose.xy(), next_xy, clearance, c.lookahead_m)
-            {
-                self.avoid_count += 1;
-                if let Some(i) = self.goal_target.take() {
-                    if self.targets[i] == TargetStatus::Open {
-                        self.targets[i] = TargetStatus::Dropped;
-                    }
-                }
-                self.resume = if self.mode == Mode::Return {
-                    Mode::Return
-                } else {
-                    Mode::Collect
-                };
-                let back = self.last_node;
-                self.route = vec![back];
-                self.route_pos = 0;
-                self.set_mode(Mode::Avoid, t);
-                return Self::stop(Mode::Avoid);
-            }
-        }
-        // Out of time: go home now.
-        if matches!(self.mode, Mode::Collect | Mode::Patrol | Mode::LeaveBase) {
-            let end = c.match_duration_s - c.return_margin_s;
-            if t + self.time_home(next) + self.travel_time(dist(pose.xy(), next_xy), 1) > end {
-                if let Some(i) = self.goal_target.take() {
-                    if self.targets[i] == TargetStatus::Open {
-                        self.targets[i] = TargetStatus::Dropped;
-                    }
-                }
-                self.last_node = self.graph.nearest(pose.xy()).unwrap_or(self.last_node);
-                self.go_home(t, inp.opponent_m);
-                return Self::stop(self.mode);
-            }
-        }
         let is_final = self.route_pos + 1 == self.route.len();
         let precise = is_final && (next >= self.first_target_node || next == self.base_node);
         self.nav.config.arrival_radius_m = if precise { 0.02 } else { c.waypoint_radius_m };
@@ -498,6 +457,91 @@ impl Strategy {
         if self.route_pos < self.route.len() {
             return Self::stop(self.mode);
         }
+        self.route_done(t, next, inp.opponent_m);
+        Self::stop(self.mode)
+    }
+
+    /// The opponent at `o` against the leg to `next_xy`: the speed cap on
+    /// the leg, or a stop (emergency, or the leg is blocked and the robot
+    /// falls back to the last node, drops the target and re-plans).
+    fn guard_leg(
+        &mut self,
+        t: f64,
+        pose: Pose,
+        next_xy: [f64; 2],
+        o: [f64; 2],
+    ) -> ControlFlow<StrategyOutput, f64> {
+        let c = &self.config;
+        let clearance = c.robot_radius_m + c.opponent_radius_m + c.avoid_margin_m;
+        // Emergency stop: opponent close and roughly where we are heading.
+        let mut v_cap = c.cruise_m_s;
+        let d = dist(o, pose.xy());
+        let bearing = predicted_bearing(pose, o);
+        let goal_dir = predicted_bearing(pose, next_xy);
+        if d < c.stop_distance_m
+            && bearing.abs() < 0.6 * PI
+            && wrap_pi(goal_dir - bearing).abs() < 0.5 * PI
+        {
+            return ControlFlow::Break(Self::stop(self.mode));
+        }
+        if d < c.stop_distance_m + 0.3 {
+            v_cap = 0.15;
+        }
+        // Blocked leg: fall back to the last node, drop the target, re-plan.
+        if self.mode != Mode::Avoid
+            && super::opponent::blocks_segment(o, pose.xy(), next_xy, clearance, c.lookahead_m)
+        {
+            self.avoid_count += 1;
+            self.drop_goal_target();
+            self.resume = if self.mode == Mode::Return {
+                Mode::Return
+            } else {
+                Mode::Collect
+            };
+            let back = self.last_node;
+            self.route = vec![back];
+            self.route_pos = 0;
+            self.set_mode(Mode::Avoid, t);
+            return ControlFlow::Break(Self::stop(Mode::Avoid));
+        }
+        ControlFlow::Continue(v_cap)
+    }
+
+    /// Out of time: go home now (`true` if it did).
+    fn out_of_time(
+        &mut self,
+        t: f64,
+        pose: Pose,
+        next: usize,
+        next_xy: [f64; 2],
+        opponent_m: Option<[f64; 2]>,
+    ) -> bool {
+        if !matches!(self.mode, Mode::Collect | Mode::Patrol | Mode::LeaveBase) {
+            return false;
+        }
+        let c = &self.config;
+        let end = c.match_duration_s - c.return_margin_s;
+        if t + self.time_home(next) + self.travel_time(dist(pose.xy(), next_xy), 1) > end {
+            self.drop_goal_target();
+            self.last_node = self.graph.nearest(pose.xy()).unwrap_or(self.last_node);
+            self.go_home(t, opponent_m);
+            return true;
+        }
+        false
+    }
+
+    /// Give up the current goal target: an open one becomes dropped.
+    fn drop_goal_target(&mut self) {
+        if let Some(i) = self.goal_target.take() {
+            if self.targets[i] == TargetStatus::Open {
+                self.targets[i] = TargetStatus::Dropped;
+            }
+        }
+    }
+
+    /// Arrived on `next`, the last node of the route: grab, deposit, resume
+    /// or pick the next goal, by mode.
+    fn route_done(&mut self, t: f64, next: usize, opponent_m: Option<[f64; 2]>) {
         match self.mode {
             Mode::Collect => {
                 // Dwell on the target to grab it.
@@ -514,32 +558,31 @@ impl Strategy {
                         self.targets[i] = TargetStatus::Carried;
                         self.goal_target = None;
                         self.route_pos += 1;
-                        self.decide(t, inp.opponent_m);
+                        self.decide(t, opponent_m);
                     }
                 } else {
-                    self.decide(t, inp.opponent_m);
+                    self.decide(t, opponent_m);
                 }
             }
             Mode::Return => {
                 if next == self.base_node {
                     self.set_mode(Mode::Deposit, t);
                 } else {
-                    self.go_home(t, inp.opponent_m);
+                    self.go_home(t, opponent_m);
                 }
             }
             Mode::Avoid => {
                 let resume = self.resume;
                 if resume == Mode::Return {
-                    self.go_home(t, inp.opponent_m);
+                    self.go_home(t, opponent_m);
                 } else {
-                    self.decide(t, inp.opponent_m);
+                    self.decide(t, opponent_m);
                 }
             }
             Mode::Patrol => {
-                self.decide(t, inp.opponent_m);
+                self.decide(t, opponent_m);
             }
-            _ => self.decide(t, inp.opponent_m),
+            _ => self.decide(t, opponent_m),
         }
-        Self::stop(self.mode)
     }
 }
