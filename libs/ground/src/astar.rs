@@ -133,13 +133,6 @@ impl NodeGraph {
         let (path, c) = astar(&start, succ, h, |&n| n == goal)?;
         Some((path, c as f64 / UM_PER_M))
     }
-
-    /// Length of a node path, m.
-    pub fn path_length(&self, path: &[usize]) -> f64 {
-        path.windows(2)
-            .map(|w| dist(self.nodes_m[w[0]], self.nodes_m[w[1]]))
-            .sum()
-    }
 }
 
 #[cfg(test)]

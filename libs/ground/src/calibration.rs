@@ -134,10 +134,6 @@ impl Calibration {
         }
     }
 
-    pub fn is_done(&self) -> bool {
-        self.phase == Phase::Done
-    }
-
     fn go(&mut self, p: Phase) {
         self.phase = p;
         self.phase_time_s = 0.0;

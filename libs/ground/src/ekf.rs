@@ -179,25 +179,6 @@ impl Ekf {
         }
     }
 
-    /// Correction with a full pose fix (e.g. ToTal) of covariance `r`.
-    pub fn update_pose(&mut self, z: Pose, r: Matrix3<f64>) -> Option<f64> {
-        let nu = Vector3::new(
-            z.x_m - self.x[0],
-            z.y_m - self.x[1],
-            wrap_pi(z.theta_rad - self.x[2]),
-        );
-        let s = self.p + r;
-        let s_inv = s.try_inverse()?;
-        let d2 = (nu.transpose() * s_inv * nu)[(0, 0)];
-        let k = self.p * s_inv;
-        self.x += k * nu;
-        self.x[2] = wrap_pi(self.x[2]);
-        let ikh = Matrix3::identity() - k;
-        self.p = ikh * self.p * ikh.transpose() + k * r * k.transpose();
-        self.symmetrise();
-        Some(d2)
-    }
-
     fn symmetrise(&mut self) {
         self.p = 0.5 * (self.p + self.p.transpose());
     }

@@ -142,12 +142,6 @@ impl OpponentTracker {
     pub fn velocity(&self) -> Option<[f64; 2]> {
         self.initialised.then(|| [self.x[2], self.x[3]])
     }
-
-    /// Position covariance, if tracked.
-    pub fn position_covariance(&self) -> Option<Matrix2<f64>> {
-        self.initialised
-            .then(|| self.p.fixed_view::<2, 2>(0, 0).into_owned())
-    }
 }
 
 /// Whether an opponent at `opp_m` blocks the segment `from → to` for a

@@ -87,13 +87,6 @@ impl Allocator {
         [u[0], u[1], u[2], u[3]]
     }
 
-    /// Unsaturated inverse: rotor thrusts for a wrench (may be negative or
-    /// above the limit).
-    pub fn rotor_thrusts_unclipped(&self, thrust: f64, moments: &Vector3<f64>) -> [f64; 4] {
-        let f = self.a_inv * Vector4::new(thrust, moments.x, moments.y, moments.z);
-        [f[0], f[1], f[2], f[3]]
-    }
-
     /// Largest `s ∈ [0, 1]` with `f_min ≤ base_i + s·dir_i ≤ f_max` for all i.
     fn fit(&self, base: &Vector4<f64>, dir: &Vector4<f64>) -> f64 {
         let mut s: f64 = 1.0;

@@ -130,11 +130,6 @@ impl MotorLagCompensator {
         self.predicted
     }
 
-    /// The last command, rad/s.
-    pub fn last_command(&self) -> [f64; 4] {
-        self.last_cmd
-    }
-
     /// Boost gain at control period `dt`.
     pub fn gain(&self, dt: f64) -> f64 {
         if self.cfg.enabled {
