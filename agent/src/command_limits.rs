@@ -25,12 +25,12 @@
 //! stretched: the sender learns from the log that it must ask for a longer
 //! duration, and the robot never flies something other than what was asked.
 
-use swarm_formation::assignment::NO_SLOT_ERROR_M;
 use nalgebra::Vector3;
 use swarm_core::scenario::{Geofence, Scenario};
 use swarm_core::vehicle::MultirotorParams;
+use swarm_formation::assignment::NO_SLOT_ERROR_M;
 use swarm_proto::agent_to_agent::{NeighbourError, NeighbourState};
-use swarm_proto::operator::{CommandKind, Incident};
+use swarm_proto::operator::{CommandKind, CommandWaypoint, Incident, RollPass};
 use swarm_proto::plant_to_agent::SensorFrame;
 use swarm_proto::plausible::{bounded, within, Checked, Refusal};
 use swarm_proto::trajectory::Trajectory;
@@ -241,118 +241,138 @@ impl CommandLimits {
                 period_s,
                 laps,
                 ramp_s,
-            } => {
-                within(
-                    "circle.radius_m",
-                    *radius_m,
-                    0.0,
-                    self.geofence.diagonal_m(),
-                )?;
-                let c = *center;
-                let r = *radius_m;
-                self.periodic("circle", c, [r, r], *period_s, *laps, *ramp_s)?;
-                let w = std::f64::consts::TAU / period_s;
-                self.speed("circle speed", r * w)?;
-                self.accel("circle centripetal acceleration", r * w * w)
-            }
+            } => self.circle(*center, *radius_m, *period_s, *laps, *ramp_s),
             CommandKind::FigureEight {
                 center,
                 size_m,
                 period_s,
                 laps,
                 ramp_s,
-            } => {
-                let diag = self.geofence.diagonal_m();
-                bounded("figure_eight.size_m", size_m, diag)?;
-                let [a, b] = size_m.map(f64::abs);
-                self.periodic("figure_eight", *center, [a, b], *period_s, *laps, *ramp_s)?;
-                // x = a sin(ωt), y = b sin(2ωt)
-                let w = std::f64::consts::TAU / period_s;
-                self.speed("figure_eight peak speed", (a * w).hypot(2.0 * b * w))?;
-                self.accel(
-                    "figure_eight peak acceleration",
-                    (a * w * w).hypot(4.0 * b * w * w),
-                )
-            }
+            } => self.figure_eight(*center, *size_m, *period_s, *laps, *ramp_s),
             CommandKind::FlyWaypoints {
                 waypoints,
                 v_max_m_s,
                 a_max_m_s2,
                 max_thrust_fraction,
                 refine_times: _,
-            } => {
-                if waypoints.is_empty() || waypoints.len() > MAX_WAYPOINTS {
-                    return refuse(
-                        RejectClass::TooLarge,
-                        format!(
-                            "fly_waypoints: {} waypoints (1..={MAX_WAYPOINTS})",
-                            waypoints.len()
-                        ),
-                    );
-                }
-                for (i, w) in waypoints.iter().enumerate() {
-                    self.inside(&format!("fly_waypoints[{i}].p_m"), w.p_m)?;
-                    if let Some(y) = w.yaw_rad {
-                        bounded(&format!("fly_waypoints[{i}].yaw_rad"), &[y], 1e3)?;
-                    }
-                }
-                within("fly_waypoints.v_max_m_s", *v_max_m_s, 0.0, f64::MAX)?;
-                self.speed("fly_waypoints.v_max_m_s", *v_max_m_s)?;
-                within("fly_waypoints.a_max_m_s2", *a_max_m_s2, 0.0, f64::MAX)?;
-                self.accel("fly_waypoints.a_max_m_s2", *a_max_m_s2)?;
-                if let Some(f) = max_thrust_fraction {
-                    within("fly_waypoints.max_thrust_fraction", *f, 0.0, 1.0)?;
-                }
-                Ok(())
-            }
-            CommandKind::Formation {
-                scale_m,
-                center_m,
-                yaw_rad,
-                aspect,
-                corner,
-                leaders,
-                path_to_m,
-                speed_m_s,
-                ..
-            } => {
-                self.inside("formation.center_m", *center_m)?;
-                within(
-                    "formation.scale_m",
-                    *scale_m,
-                    0.0,
-                    self.geofence.diagonal_m(),
-                )?;
-                bounded("formation.yaw_rad", &[*yaw_rad], 1e3)?;
-                bounded("formation.aspect", &[*aspect], 1e3)?;
-                bounded("formation.corner", &[*corner], 1e3)?;
-                if leaders.len() > MAX_LEADERS {
-                    return refuse(
-                        RejectClass::TooLarge,
-                        format!("formation: {} leaders (> {MAX_LEADERS})", leaders.len()),
-                    );
-                }
-                if let Some(to) = path_to_m {
-                    self.inside("formation.path_to_m", *to)?;
-                }
-                within("formation.speed_m_s", *speed_m_s, 0.0, f64::MAX)?;
-                self.speed("formation.speed_m_s", *speed_m_s)
-            }
-            CommandKind::RollPass(r) => {
-                self.inside("roll_pass.through_m", r.through_m)?;
-                within("roll_pass.speed_m_s", r.speed_m_s, 0.0, f64::MAX)?;
-                self.speed("roll_pass.speed_m_s", r.speed_m_s)?;
-                within(
-                    "roll_pass.roll_rad",
-                    r.roll_rad,
-                    -std::f64::consts::PI,
-                    std::f64::consts::PI,
-                )?;
-                self.duration("roll_pass.rise_s", r.rise_s)?;
-                self.duration("roll_pass.approach_s", r.approach_s)?;
-                within("roll_pass.hold_s", r.hold_s, 0.0, self.max_duration_s)
+            } => self.fly_waypoints(waypoints, *v_max_m_s, *a_max_m_s2, *max_thrust_fraction),
+            CommandKind::Formation { .. } => self.formation(cmd),
+            CommandKind::RollPass(r) => self.roll_pass(r),
+        }
+    }
+
+    fn circle(&self, c: [f64; 3], r: f64, period_s: f64, laps: f64, ramp_s: f64) -> Checked {
+        within("circle.radius_m", r, 0.0, self.geofence.diagonal_m())?;
+        self.periodic("circle", c, [r, r], period_s, laps, ramp_s)?;
+        let w = std::f64::consts::TAU / period_s;
+        self.speed("circle speed", r * w)?;
+        self.accel("circle centripetal acceleration", r * w * w)
+    }
+
+    fn figure_eight(
+        &self,
+        center: [f64; 3],
+        size_m: [f64; 2],
+        period_s: f64,
+        laps: f64,
+        ramp_s: f64,
+    ) -> Checked {
+        let diag = self.geofence.diagonal_m();
+        bounded("figure_eight.size_m", &size_m, diag)?;
+        let [a, b] = size_m.map(f64::abs);
+        self.periodic("figure_eight", center, [a, b], period_s, laps, ramp_s)?;
+        // x = a sin(ωt), y = b sin(2ωt)
+        let w = std::f64::consts::TAU / period_s;
+        self.speed("figure_eight peak speed", (a * w).hypot(2.0 * b * w))?;
+        self.accel(
+            "figure_eight peak acceleration",
+            (a * w * w).hypot(4.0 * b * w * w),
+        )
+    }
+
+    fn fly_waypoints(
+        &self,
+        waypoints: &[CommandWaypoint],
+        v_max_m_s: f64,
+        a_max_m_s2: f64,
+        max_thrust_fraction: Option<f64>,
+    ) -> Checked {
+        if waypoints.is_empty() || waypoints.len() > MAX_WAYPOINTS {
+            return refuse(
+                RejectClass::TooLarge,
+                format!(
+                    "fly_waypoints: {} waypoints (1..={MAX_WAYPOINTS})",
+                    waypoints.len()
+                ),
+            );
+        }
+        for (i, w) in waypoints.iter().enumerate() {
+            self.inside(&format!("fly_waypoints[{i}].p_m"), w.p_m)?;
+            if let Some(y) = w.yaw_rad {
+                bounded(&format!("fly_waypoints[{i}].yaw_rad"), &[y], 1e3)?;
             }
         }
+        within("fly_waypoints.v_max_m_s", v_max_m_s, 0.0, f64::MAX)?;
+        self.speed("fly_waypoints.v_max_m_s", v_max_m_s)?;
+        within("fly_waypoints.a_max_m_s2", a_max_m_s2, 0.0, f64::MAX)?;
+        self.accel("fly_waypoints.a_max_m_s2", a_max_m_s2)?;
+        if let Some(f) = max_thrust_fraction {
+            within("fly_waypoints.max_thrust_fraction", f, 0.0, 1.0)?;
+        }
+        Ok(())
+    }
+
+    fn formation(&self, cmd: &CommandKind) -> Checked {
+        let CommandKind::Formation {
+            scale_m,
+            center_m,
+            yaw_rad,
+            aspect,
+            corner,
+            leaders,
+            path_to_m,
+            speed_m_s,
+            ..
+        } = cmd
+        else {
+            return Ok(());
+        };
+        self.inside("formation.center_m", *center_m)?;
+        within(
+            "formation.scale_m",
+            *scale_m,
+            0.0,
+            self.geofence.diagonal_m(),
+        )?;
+        bounded("formation.yaw_rad", &[*yaw_rad], 1e3)?;
+        bounded("formation.aspect", &[*aspect], 1e3)?;
+        bounded("formation.corner", &[*corner], 1e3)?;
+        if leaders.len() > MAX_LEADERS {
+            return refuse(
+                RejectClass::TooLarge,
+                format!("formation: {} leaders (> {MAX_LEADERS})", leaders.len()),
+            );
+        }
+        if let Some(to) = path_to_m {
+            self.inside("formation.path_to_m", *to)?;
+        }
+        within("formation.speed_m_s", *speed_m_s, 0.0, f64::MAX)?;
+        self.speed("formation.speed_m_s", *speed_m_s)
+    }
+
+    fn roll_pass(&self, r: &RollPass) -> Checked {
+        self.inside("roll_pass.through_m", r.through_m)?;
+        within("roll_pass.speed_m_s", r.speed_m_s, 0.0, f64::MAX)?;
+        self.speed("roll_pass.speed_m_s", r.speed_m_s)?;
+        within(
+            "roll_pass.roll_rad",
+            r.roll_rad,
+            -std::f64::consts::PI,
+            std::f64::consts::PI,
+        )?;
+        self.duration("roll_pass.rise_s", r.rise_s)?;
+        self.duration("roll_pass.approach_s", r.approach_s)?;
+        within("roll_pass.hold_s", r.hold_s, 0.0, self.max_duration_s)
     }
 
     /// The extremes of a periodic motion around `center` with half-extents

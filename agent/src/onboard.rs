@@ -8,24 +8,24 @@
 
 use crate::command_limits::CommandLimits;
 use crate::command_queue::{self, CommandQueue, Origin, Queued};
-use swarm_multirotor::control::{
-    ControlError, Mode as ControlMode, Se3Gains, Supervisor, SupervisorConfig, VehicleState,
-};
-use swarm_multirotor::estimation::mocap::MocapEstimator;
-use swarm_multirotor::estimation::onboard_ukf::UkfEstimator;
-use swarm_multirotor::estimation::{FilterStats, Health};
-use swarm_formation::FormationConfig;
-use swarm_formation::mission::{FormationMission, FormationRequest};
-use swarm_multirotor::planning::fly::{plan_from_reference, FlyOptions};
-use swarm_multirotor::planning::roll_pass::{plan_roll_pass, AttitudeSegment};
 use crate::rapid_response::RapidResponse;
-use swarm_multirotor::reference::{Periodic, Reference};
 use nalgebra::Vector3;
 use swarm_core::scenario::{
     EstimatorKind, FormationShapeName, MissionAction, Scenario, VehicleEntry,
 };
 use swarm_core::so3;
 use swarm_core::vehicle::MultirotorParams;
+use swarm_formation::mission::{FormationMission, FormationRequest};
+use swarm_formation::FormationConfig;
+use swarm_multirotor::control::{
+    ControlError, Mode as ControlMode, Se3Gains, Supervisor, SupervisorConfig, VehicleState,
+};
+use swarm_multirotor::estimation::mocap::MocapEstimator;
+use swarm_multirotor::estimation::onboard_ukf::UkfEstimator;
+use swarm_multirotor::estimation::{FilterStats, Health};
+use swarm_multirotor::planning::fly::{plan_from_reference, FlyOptions};
+use swarm_multirotor::planning::roll_pass::{plan_roll_pass, AttitudeSegment};
+use swarm_multirotor::reference::{Periodic, Reference};
 use swarm_proto::agent_state::AgentState;
 use swarm_proto::agent_to_agent::NeighbourState;
 use swarm_proto::agent_to_plant::{ActuatorCommand, Telemetry};
@@ -149,144 +149,182 @@ pub struct Onboard {
 /// relative positions resolved against its start position.
 pub fn mission_commands(scenario: &Scenario, entry: &VehicleEntry) -> Vec<(f64, CommandKind)> {
     let start = Vector3::from(entry.p);
-    let abs = |p: [f64; 3], relative: bool| -> [f64; 3] {
-        if relative {
-            (start + Vector3::from(p)).into()
-        } else {
-            p
-        }
-    };
     let mut out: Vec<(f64, CommandKind)> = scenario
         .mission
         .iter()
         .filter(|m| m.agents.includes(entry.id))
-        .filter_map(|m| {
-            let cmd = match &m.action {
-                // run by the launcher (CAPT dispatch, process control)
-                MissionAction::Capt { .. }
-                | MissionAction::Incident { .. }
-                | MissionAction::KillAgents { .. }
-                | MissionAction::StartAgents { .. } => return None,
-                MissionAction::Formation {
-                    shape,
-                    scale_m,
-                    center_m,
-                    yaw_rad,
-                    aspect,
-                    corner,
-                    leaders,
-                    path_to_m,
-                    speed_m_s,
-                } => CommandKind::Formation {
-                    shape: match shape {
-                        FormationShapeName::Circle => FormationShape::Circle,
-                        FormationShapeName::Ellipse => FormationShape::Ellipse,
-                        FormationShapeName::Line => FormationShape::Line,
-                        FormationShapeName::Square => FormationShape::Square,
-                        FormationShapeName::Hexagon => FormationShape::Hexagon,
-                        FormationShapeName::Sphere => FormationShape::Sphere,
-                        FormationShapeName::RoundedRectangle => FormationShape::RoundedRectangle,
-                    },
-                    scale_m: *scale_m,
-                    center_m: *center_m,
-                    yaw_rad: *yaw_rad,
-                    aspect: *aspect,
-                    corner: *corner,
-                    leaders: leaders.clone(),
-                    path_to_m: *path_to_m,
-                    speed_m_s: *speed_m_s,
-                },
-                MissionAction::Takeoff {
-                    height_m,
-                    duration_s,
-                } => CommandKind::Takeoff {
-                    height_m: *height_m,
-                    duration_s: *duration_s,
-                },
-                MissionAction::Land { duration_s } => CommandKind::Land {
-                    duration_s: *duration_s,
-                },
-                MissionAction::Hover => CommandKind::Hover,
-                MissionAction::GoTo {
-                    p,
-                    yaw,
-                    duration_s,
-                    relative,
-                } => CommandKind::GoTo {
-                    p: abs(*p, *relative),
-                    yaw: *yaw,
-                    duration_s: *duration_s,
-                },
-                MissionAction::Circle {
-                    center_m,
-                    radius_m,
-                    period_s,
-                    laps,
-                    ramp_s,
-                    relative,
-                } => CommandKind::Circle {
-                    center: abs(*center_m, *relative),
-                    radius_m: *radius_m,
-                    period_s: *period_s,
-                    laps: *laps,
-                    ramp_s: *ramp_s,
-                },
-                MissionAction::FigureEight {
-                    center_m,
-                    size_m,
-                    period_s,
-                    laps,
-                    ramp_s,
-                    relative,
-                } => CommandKind::FigureEight {
-                    center: abs(*center_m, *relative),
-                    size_m: *size_m,
-                    period_s: *period_s,
-                    laps: *laps,
-                    ramp_s: *ramp_s,
-                },
-                MissionAction::FlyWaypoints {
-                    waypoints,
-                    v_max_m_s,
-                    a_max_m_s2,
-                    max_thrust_fraction,
-                    refine_times,
-                    relative,
-                } => CommandKind::FlyWaypoints {
-                    waypoints: waypoints
-                        .iter()
-                        .map(|w| CommandWaypoint {
-                            p_m: abs(w.p_m, *relative),
-                            yaw_rad: w.yaw_rad,
-                        })
-                        .collect(),
-                    v_max_m_s: *v_max_m_s,
-                    a_max_m_s2: *a_max_m_s2,
-                    max_thrust_fraction: *max_thrust_fraction,
-                    refine_times: *refine_times,
-                },
-                MissionAction::RollPass {
-                    through_m,
-                    speed_m_s,
-                    roll_rad,
-                    rise_s,
-                    hold_s,
-                    approach_s,
-                    relative,
-                } => CommandKind::RollPass(RollPass {
-                    through_m: abs(*through_m, *relative),
-                    speed_m_s: *speed_m_s,
-                    roll_rad: *roll_rad,
-                    rise_s: *rise_s,
-                    hold_s: *hold_s,
-                    approach_s: *approach_s,
-                }),
-            };
-            Some((m.at_s, cmd))
-        })
+        .filter_map(|m| agent_command(&m.action, &start).map(|c| (m.at_s, c)))
         .collect();
     out.sort_by(|a, b| a.0.total_cmp(&b.0));
     out
+}
+
+/// `p` as an absolute position: an offset from `start` if `relative`.
+fn absolute(start: &Vector3<f64>, p: [f64; 3], relative: bool) -> [f64; 3] {
+    if relative {
+        (start + Vector3::from(p)).into()
+    } else {
+        p
+    }
+}
+
+/// The operator command of a mission action for an agent that started at
+/// `start`; `None` for the actions the launcher runs (CAPT dispatch,
+/// incidents, process control).
+fn agent_command(action: &MissionAction, start: &Vector3<f64>) -> Option<CommandKind> {
+    match action {
+        MissionAction::Capt { .. }
+        | MissionAction::Incident { .. }
+        | MissionAction::KillAgents { .. }
+        | MissionAction::StartAgents { .. } => None,
+        MissionAction::Formation { .. } => formation_command(action),
+        MissionAction::FlyWaypoints { .. } | MissionAction::RollPass { .. } => {
+            planned_command(action, start)
+        }
+        _ => flight_command(action, start),
+    }
+}
+
+/// The scenario's shape name as the wire's shape.
+fn formation_shape(shape: FormationShapeName) -> FormationShape {
+    match shape {
+        FormationShapeName::Circle => FormationShape::Circle,
+        FormationShapeName::Ellipse => FormationShape::Ellipse,
+        FormationShapeName::Line => FormationShape::Line,
+        FormationShapeName::Square => FormationShape::Square,
+        FormationShapeName::Hexagon => FormationShape::Hexagon,
+        FormationShapeName::Sphere => FormationShape::Sphere,
+        FormationShapeName::RoundedRectangle => FormationShape::RoundedRectangle,
+    }
+}
+
+fn formation_command(action: &MissionAction) -> Option<CommandKind> {
+    let MissionAction::Formation {
+        shape,
+        scale_m,
+        center_m,
+        yaw_rad,
+        aspect,
+        corner,
+        leaders,
+        path_to_m,
+        speed_m_s,
+    } = action
+    else {
+        return None;
+    };
+    Some(CommandKind::Formation {
+        shape: formation_shape(*shape),
+        scale_m: *scale_m,
+        center_m: *center_m,
+        yaw_rad: *yaw_rad,
+        aspect: *aspect,
+        corner: *corner,
+        leaders: leaders.clone(),
+        path_to_m: *path_to_m,
+        speed_m_s: *speed_m_s,
+    })
+}
+
+/// Take-off, land, hover, go-to and the periodic paths.
+fn flight_command(action: &MissionAction, start: &Vector3<f64>) -> Option<CommandKind> {
+    let abs = |p, relative| absolute(start, p, relative);
+    Some(match action {
+        MissionAction::Takeoff {
+            height_m,
+            duration_s,
+        } => CommandKind::Takeoff {
+            height_m: *height_m,
+            duration_s: *duration_s,
+        },
+        MissionAction::Land { duration_s } => CommandKind::Land {
+            duration_s: *duration_s,
+        },
+        MissionAction::Hover => CommandKind::Hover,
+        MissionAction::GoTo {
+            p,
+            yaw,
+            duration_s,
+            relative,
+        } => CommandKind::GoTo {
+            p: abs(*p, *relative),
+            yaw: *yaw,
+            duration_s: *duration_s,
+        },
+        MissionAction::Circle {
+            center_m,
+            radius_m,
+            period_s,
+            laps,
+            ramp_s,
+            relative,
+        } => CommandKind::Circle {
+            center: abs(*center_m, *relative),
+            radius_m: *radius_m,
+            period_s: *period_s,
+            laps: *laps,
+            ramp_s: *ramp_s,
+        },
+        MissionAction::FigureEight {
+            center_m,
+            size_m,
+            period_s,
+            laps,
+            ramp_s,
+            relative,
+        } => CommandKind::FigureEight {
+            center: abs(*center_m, *relative),
+            size_m: *size_m,
+            period_s: *period_s,
+            laps: *laps,
+            ramp_s: *ramp_s,
+        },
+        _ => return None,
+    })
+}
+
+/// The actions the agent plans onboard: min-snap waypoints and the roll pass.
+fn planned_command(action: &MissionAction, start: &Vector3<f64>) -> Option<CommandKind> {
+    let abs = |p, relative| absolute(start, p, relative);
+    Some(match action {
+        MissionAction::FlyWaypoints {
+            waypoints,
+            v_max_m_s,
+            a_max_m_s2,
+            max_thrust_fraction,
+            refine_times,
+            relative,
+        } => CommandKind::FlyWaypoints {
+            waypoints: waypoints
+                .iter()
+                .map(|w| CommandWaypoint {
+                    p_m: abs(w.p_m, *relative),
+                    yaw_rad: w.yaw_rad,
+                })
+                .collect(),
+            v_max_m_s: *v_max_m_s,
+            a_max_m_s2: *a_max_m_s2,
+            max_thrust_fraction: *max_thrust_fraction,
+            refine_times: *refine_times,
+        },
+        MissionAction::RollPass {
+            through_m,
+            speed_m_s,
+            roll_rad,
+            rise_s,
+            hold_s,
+            approach_s,
+            relative,
+        } => CommandKind::RollPass(RollPass {
+            through_m: abs(*through_m, *relative),
+            speed_m_s: *speed_m_s,
+            roll_rad: *roll_rad,
+            rise_s: *rise_s,
+            hold_s: *hold_s,
+            approach_s: *approach_s,
+        }),
+        _ => return None,
+    })
 }
 
 /// Reject commands with non-finite or out-of-range numbers.
@@ -892,80 +930,101 @@ impl Onboard {
                 max_thrust_fraction,
                 refine_times,
             } => {
-                // from the current reference point with its derivatives
-                let start = self
-                    .reference
-                    .eval(t)
-                    .unwrap_or_else(|| FlatOutputs::hold(p0, yaw0));
                 let opts = FlyOptions {
                     v_max_m_s,
                     a_max_m_s2,
                     max_thrust_fraction,
                     refine_times,
                 };
-                match plan_from_reference(&start, t, &waypoints, &opts, &self.params) {
-                    Ok((plan, check)) => {
-                        tracing::info!(
-                            id = self.id,
-                            segments = plan.trajectory.segments.len(),
-                            duration_s = plan.trajectory.duration(),
-                            snap_cost = plan.cost.snap,
-                            max_rotor_speed_rad_s = check.max_rotor_speed_rad_s,
-                            "fly_waypoints planned"
-                        );
-                        self.reference = Reference::Trajectory(plan.trajectory);
-                        self.mode = Mode::Track;
-                    }
-                    Err(e) => {
-                        self.rejected_commands += 1;
-                        tracing::warn!(id = self.id, error = %e, "fly_waypoints rejected, keeping the current reference");
-                    }
-                }
+                self.fly_waypoints(t, (p0, yaw0), &waypoints, &opts);
             }
-            CommandKind::Formation { .. } => {
-                let started = formation_request(&cmd)
-                    .ok_or_else(|| "not a formation command".to_string())
-                    .and_then(|req| self.formation.start(t, &req));
-                match started {
-                    Ok(()) => {
-                        self.reference = Reference::Hold(FlatOutputs::hold(p0, yaw0));
-                        self.mode = Mode::Formation;
-                    }
-                    Err(e) => {
-                        self.rejected_commands += 1;
-                        tracing::warn!(id = self.id, reason = %e, "formation command rejected");
-                    }
-                }
+            CommandKind::Formation { .. } => self.start_formation(t, (p0, yaw0), &cmd),
+            CommandKind::RollPass(cmd) => self.roll_pass(t, (p0, yaw0), &cmd),
+        }
+    }
+
+    /// Plan a minimum-snap trajectory through `waypoints` from the current
+    /// reference point with its derivatives (the hold point `anchor` when
+    /// there is none) and fly it; keep the reference if planning fails.
+    fn fly_waypoints(
+        &mut self,
+        t: f64,
+        anchor: (Vector3<f64>, f64),
+        waypoints: &[CommandWaypoint],
+        opts: &FlyOptions,
+    ) {
+        let (p0, yaw0) = anchor;
+        let start = self
+            .reference
+            .eval(t)
+            .unwrap_or_else(|| FlatOutputs::hold(p0, yaw0));
+        match plan_from_reference(&start, t, waypoints, opts, &self.params) {
+            Ok((plan, check)) => {
+                tracing::info!(
+                    id = self.id,
+                    segments = plan.trajectory.segments.len(),
+                    duration_s = plan.trajectory.duration(),
+                    snap_cost = plan.cost.snap,
+                    max_rotor_speed_rad_s = check.max_rotor_speed_rad_s,
+                    "fly_waypoints planned"
+                );
+                self.reference = Reference::Trajectory(plan.trajectory);
+                self.mode = Mode::Track;
             }
-            CommandKind::RollPass(cmd) => {
-                // from the hover point, at rest
-                if !matches!(self.mode, Mode::Hover) {
-                    self.rejected_commands += 1;
-                    tracing::warn!(
-                        id = self.id,
-                        mode = self.mode.as_str(),
-                        "roll_pass needs hover"
-                    );
-                    return;
-                }
-                match plan_roll_pass(p0, yaw0, t, &cmd, &self.params) {
-                    Ok(plan) => {
-                        tracing::info!(
-                            id = self.id,
-                            entry_s = plan.attitude.t0_s,
-                            entry_p = ?plan.attitude.entry_p,
-                            entry_v = ?plan.attitude.entry_v,
-                            "roll_pass planned"
-                        );
-                        self.reference = Reference::Trajectory(plan.approach);
-                        self.manoeuvre = Some(plan.attitude);
-                        self.mode = Mode::Track;
-                    }
-                    Err(e) => {
-                        self.rejected_commands += 1;
-                        tracing::warn!(id = self.id, error = %e, "roll_pass rejected");
-                    }
-                }
+            Err(e) => {
+                self.rejected_commands += 1;
+                tracing::warn!(id = self.id, error = %e, "fly_waypoints rejected, keeping the current reference");
+            }
+        }
+    }
+
+    /// Start the formation behaviour, holding `anchor` until it gives a slot.
+    fn start_formation(&mut self, t: f64, anchor: (Vector3<f64>, f64), cmd: &CommandKind) {
+        let (p0, yaw0) = anchor;
+        let started = formation_request(cmd)
+            .ok_or_else(|| "not a formation command".to_string())
+            .and_then(|req| self.formation.start(t, &req));
+        match started {
+            Ok(()) => {
+                self.reference = Reference::Hold(FlatOutputs::hold(p0, yaw0));
+                self.mode = Mode::Formation;
+            }
+            Err(e) => {
+                self.rejected_commands += 1;
+                tracing::warn!(id = self.id, reason = %e, "formation command rejected");
+            }
+        }
+    }
+
+    /// Plan a roll pass from the hover point `anchor` (at rest) and fly its
+    /// approach; the attitude segment follows in [`Self::advance_manoeuvre`].
+    fn roll_pass(&mut self, t: f64, anchor: (Vector3<f64>, f64), cmd: &RollPass) {
+        let (p0, yaw0) = anchor;
+        if !matches!(self.mode, Mode::Hover) {
+            self.rejected_commands += 1;
+            tracing::warn!(
+                id = self.id,
+                mode = self.mode.as_str(),
+                "roll_pass needs hover"
+            );
+            return;
+        }
+        match plan_roll_pass(p0, yaw0, t, cmd, &self.params) {
+            Ok(plan) => {
+                tracing::info!(
+                    id = self.id,
+                    entry_s = plan.attitude.t0_s,
+                    entry_p = ?plan.attitude.entry_p,
+                    entry_v = ?plan.attitude.entry_v,
+                    "roll_pass planned"
+                );
+                self.reference = Reference::Trajectory(plan.approach);
+                self.manoeuvre = Some(plan.attitude);
+                self.mode = Mode::Track;
+            }
+            Err(e) => {
+                self.rejected_commands += 1;
+                tracing::warn!(id = self.id, error = %e, "roll_pass rejected");
             }
         }
     }

@@ -858,22 +858,40 @@ impl Scenario {
     }
 
     fn validate(&self, origin: &Path) -> Result<(), ScenarioError> {
-        let bad = |message: String| {
-            Err(ScenarioError::Invalid {
-                path: origin.to_path_buf(),
-                message,
-            })
-        };
+        let checked = self
+            .check_sim()
+            .and_then(|()| self.check_vehicles())
+            .and_then(|()| self.check_ground())
+            .and_then(|()| {
+                let ids = self.ids();
+                self.mission
+                    .iter()
+                    .enumerate()
+                    .try_for_each(|(i, m)| self.check_step(i, m, &ids))
+            });
+        checked.map_err(|message| ScenarioError::Invalid {
+            path: origin.to_path_buf(),
+            message,
+        })
+    }
+
+    /// The vehicle ids, in file order.
+    fn ids(&self) -> Vec<u32> {
+        self.vehicles.iter().map(|v| v.id).collect()
+    }
+
+    /// Duration, rates, sensors, geofence, command limits and faults.
+    fn check_sim(&self) -> Result<(), String> {
         if !(self.duration_s.is_finite() && self.duration_s > 0.0) {
-            return bad(format!("duration_s must be > 0, got {}", self.duration_s));
+            return Err(format!("duration_s must be > 0, got {}", self.duration_s));
         }
         let sim = &self.sim;
         if !(sim.physics_hz > 0.0 && sim.control_hz > 0.0 && sim.physics_hz <= 100_000.0) {
-            return bad("sim.physics_hz and sim.control_hz must be positive".into());
+            return Err("sim.physics_hz and sim.control_hz must be positive".into());
         }
         let ratio = sim.physics_hz / sim.control_hz;
         if (ratio - ratio.round()).abs() > 1e-9 || ratio < 1.0 {
-            return bad(format!(
+            return Err(format!(
                 "sim.physics_hz ({}) must be an integer multiple of sim.control_hz ({})",
                 sim.physics_hz, sim.control_hz
             ));
@@ -889,7 +907,7 @@ impl Scenario {
             ("baro", self.sensors.baro.rate_hz, self.sensors.baro.enabled),
         ] {
             if on && !(rate > 0.0 && rate <= sim.physics_hz) {
-                return bad(format!(
+                return Err(format!(
                     "sensors.{name}.rate_hz must be in (0, physics_hz], got {rate}"
                 ));
             }
@@ -899,13 +917,13 @@ impl Scenario {
                 g.min_m[k].is_finite() && g.max_m[k].is_finite() && g.min_m[k] < g.max_m[k]
             });
             if !ok {
-                return bad(format!(
+                return Err(format!(
                     "sim.geofence: need finite min_m < max_m on every axis, got {:?} .. {:?}",
                     g.min_m, g.max_m
                 ));
             }
             if let Some(v) = self.vehicles.iter().find(|v| !g.contains(v.p)) {
-                return bad(format!(
+                return Err(format!(
                     "sim.geofence: vehicle {} starts at {:?}, outside {:?} .. {:?}",
                     v.id, v.p, g.min_m, g.max_m
                 ));
@@ -919,31 +937,36 @@ impl Scenario {
             && l.max_duration_s.is_finite()
             && l.max_duration_s > l.min_duration_s)
         {
-            return bad(format!(
+            return Err(format!(
                 "sim.limits: need max_speed_m_s, min_duration_s, max_start_s > 0 and max_duration_s > min_duration_s, got {l:?}"
             ));
         }
         if let Err(e) = self.faults.validate() {
-            return bad(e.to_string());
+            return Err(e.to_string());
         }
+        Ok(())
+    }
+
+    /// Estimation settings, vehicle ids and start states, world boxes.
+    fn check_vehicles(&self) -> Result<(), String> {
         let est = &self.estimation;
         if !(est.hold_pos_sigma_m > 0.0 && est.land_pos_sigma_m >= est.hold_pos_sigma_m) {
-            return bad("estimation: need 0 < hold_pos_sigma_m <= land_pos_sigma_m".into());
+            return Err("estimation: need 0 < hold_pos_sigma_m <= land_pos_sigma_m".into());
         }
         if !(est.gate_probability > 0.5 && est.gate_probability < 1.0) {
-            return bad("estimation.gate_probability must be in (0.5, 1)".into());
+            return Err("estimation.gate_probability must be in (0.5, 1)".into());
         }
-        let mut ids: Vec<u32> = self.vehicles.iter().map(|v| v.id).collect();
+        let mut ids = self.ids();
         ids.sort_unstable();
         if let Some(w) = ids.windows(2).find(|w| w[0] == w[1]) {
-            return bad(format!("vehicle id {} appears twice", w[0]));
+            return Err(format!("vehicle id {} appears twice", w[0]));
         }
         for v in &self.vehicles {
             if v.p.iter().any(|x| !x.is_finite()) || v.p[2] < 0.0 {
-                return bad(format!("vehicle {}: p must be finite with z >= 0", v.id));
+                return Err(format!("vehicle {}: p must be finite with z >= 0", v.id));
             }
             if v.q_wxyz.is_some() && v.rpy_rad.is_some() {
-                return bad(format!(
+                return Err(format!(
                     "vehicle {}: give q_wxyz or rpy_rad, not both",
                     v.id
                 ));
@@ -951,7 +974,7 @@ impl Scenario {
             if let Some(q) = v.q_wxyz {
                 let n = q.iter().map(|x| x * x).sum::<f64>().sqrt();
                 if !(n.is_finite() && (n - 1.0).abs() < 1e-6) {
-                    return bad(format!(
+                    return Err(format!(
                         "vehicle {}: q_wxyz must be a unit quaternion (norm {n})",
                         v.id
                     ));
@@ -959,13 +982,13 @@ impl Scenario {
             }
             let finite = |xs: &[f64]| xs.iter().all(|x| x.is_finite());
             if !(finite(&v.w_rad_s) && v.rpy_rad.is_none_or(|r| finite(&r)) && v.yaw.is_finite()) {
-                return bad(format!(
+                return Err(format!(
                     "vehicle {}: yaw, rpy_rad and w_rad_s must be finite",
                     v.id
                 ));
             }
             if v.starts_rotated() && !v.starts_airborne() {
-                return bad(format!(
+                return Err(format!(
                     "vehicle {}: an initial attitude or body rate needs a start above the ground (p z > 0)",
                     v.id
                 ));
@@ -974,22 +997,27 @@ impl Scenario {
         for (i, b) in self.world.boxes.iter().enumerate() {
             if (0..3).any(|k| b.min_m[k].partial_cmp(&b.max_m[k]) != Some(std::cmp::Ordering::Less))
             {
-                return bad(format!("world.boxes[{i}]: min_m must be below max_m"));
+                return Err(format!("world.boxes[{i}]: min_m must be below max_m"));
             }
         }
+        Ok(())
+    }
+
+    /// The ground robots' tables, opponents and slip.
+    fn check_ground(&self) -> Result<(), String> {
         let g = &self.ground;
         if !(g.slip_variance_per_m.is_finite() && g.slip_variance_per_m >= 0.0)
             || g.slip_scale_error
                 .iter()
                 .any(|e| !e.is_finite() || e.abs() >= 0.5)
         {
-            return bad(
+            return Err(
                 "ground.slip_variance_per_m must be >= 0 and |slip_scale_error| < 0.5".into(),
             );
         }
         if let Some(m) = g.match_duration_s {
             if !(m.is_finite() && m > 0.0 && m <= self.duration_s) {
-                return bad(format!(
+                return Err(format!(
                     "ground.match_duration_s must be in (0, duration_s], got {m}"
                 ));
             }
@@ -1002,7 +1030,7 @@ impl Scenario {
                 .all(|x| x.is_finite())
                 && t.start_guess_yaw_rad.is_finite();
             if !finite {
-                return bad(format!("ground.tables[{i}]: non-finite number"));
+                return Err(format!("ground.tables[{i}]: non-finite number"));
             }
             if let Some(o) = &t.opponent {
                 let ok = !o.waypoints_m.is_empty()
@@ -1015,7 +1043,7 @@ impl Scenario {
                     && o.beacon_radius_m > 0.0
                     && o.beacon_radius_m <= o.body_radius_m;
                 if !ok {
-                    return bad(format!(
+                    return Err(format!(
                         "ground.tables[{i}].opponent: needs waypoints, one pause_s >= 0 per waypoint, speed_m_s > 0 and 0 < beacon_radius_m <= body_radius_m"
                     ));
                 }
@@ -1027,114 +1055,112 @@ impl Scenario {
                     (a.origin_m[k] - b.origin_m[k]).abs() >= GroundConfig::TABLE_SIZE_M[k]
                 });
                 if !apart {
-                    return bad(format!("ground.tables[{i}] overlaps another table"));
+                    return Err(format!("ground.tables[{i}] overlaps another table"));
                 }
             }
         }
-        for (i, m) in self.mission.iter().enumerate() {
-            if !(m.at_s.is_finite() && m.at_s >= 0.0) {
-                return bad(format!("mission[{i}].at_s must be >= 0"));
+        Ok(())
+    }
+
+    /// Mission step `i`; `ids` are the scenario's vehicle ids.
+    fn check_step(&self, i: usize, m: &MissionStep, ids: &[u32]) -> Result<(), String> {
+        if !(m.at_s.is_finite() && m.at_s >= 0.0) {
+            return Err(format!("mission[{i}].at_s must be >= 0"));
+        }
+        if let MissionAction::Capt {
+            goals_m,
+            radius_m,
+            v_max_m_s,
+            lead_s,
+        } = &m.action
+        {
+            if goals_m.iter().flatten().any(|x| !x.is_finite()) {
+                return Err(format!("mission[{i}] (capt): goals_m must be finite"));
             }
-            if let MissionAction::Capt {
-                goals_m,
+            if !(radius_m.is_finite() && *radius_m > 0.0) {
+                return Err(format!("mission[{i}] (capt): radius_m must be > 0"));
+            }
+            if v_max_m_s.is_some_and(|v| !(v.is_finite() && v > 0.0)) {
+                return Err(format!("mission[{i}] (capt): v_max_m_s must be > 0"));
+            }
+            if !(lead_s.is_finite() && *lead_s > 0.0) {
+                return Err(format!("mission[{i}] (capt): lead_s must be > 0"));
+            }
+        }
+        match &m.action {
+            MissionAction::KillAgents { ids: list } | MissionAction::StartAgents { ids: list } => {
+                if let Some(x) = list.iter().find(|x| !ids.contains(x)) {
+                    return Err(format!("mission[{i}] names unknown vehicle {x}"));
+                }
+            }
+            MissionAction::Incident {
+                p_m,
+                standoff_m,
+                altitude_m,
                 radius_m,
-                v_max_m_s,
-                lead_s,
-            } = &m.action
-            {
-                if goals_m.iter().flatten().any(|x| !x.is_finite()) {
-                    return bad(format!("mission[{i}] (capt): goals_m must be finite"));
+            } => {
+                let Some(b) = self.world.nearest_box(*p_m) else {
+                    return Err(format!(
+                        "mission[{i}] (incident): the scenario has no world box (building)"
+                    ));
+                };
+                if !(p_m.iter().all(|x| x.is_finite()) && radius_m.is_finite() && *radius_m > 0.0) {
+                    return Err(format!(
+                        "mission[{i}] (incident): p_m must be finite and radius_m > 0"
+                    ));
                 }
-                if !(radius_m.is_finite() && *radius_m > 0.0) {
-                    return bad(format!("mission[{i}] (capt): radius_m must be > 0"));
-                }
-                if v_max_m_s.is_some_and(|v| !(v.is_finite() && v > 0.0)) {
-                    return bad(format!("mission[{i}] (capt): v_max_m_s must be > 0"));
-                }
-                if !(lead_s.is_finite() && *lead_s > 0.0) {
-                    return bad(format!("mission[{i}] (capt): lead_s must be > 0"));
+                if let Err(e) =
+                    crate::formation_shapes::standoff(b.min_m, b.max_m, *standoff_m, *altitude_m)
+                {
+                    return Err(format!("mission[{i}] (incident): {e}"));
                 }
             }
-            match &m.action {
-                MissionAction::KillAgents { ids: list }
-                | MissionAction::StartAgents { ids: list } => {
-                    if let Some(x) = list.iter().find(|x| !ids.contains(x)) {
-                        return bad(format!("mission[{i}] names unknown vehicle {x}"));
+            MissionAction::Formation {
+                scale_m,
+                center_m,
+                yaw_rad,
+                aspect,
+                leaders,
+                path_to_m,
+                speed_m_s,
+                ..
+            } => {
+                let finite = center_m
+                    .iter()
+                    .chain(path_to_m.iter().flatten())
+                    .all(|x| x.is_finite());
+                if !(finite && yaw_rad.is_finite()) {
+                    return Err(format!(
+                        "mission[{i}] (formation): center_m, path_to_m and yaw_rad must be finite"
+                    ));
+                }
+                for (name, x) in [
+                    ("scale_m", *scale_m),
+                    ("aspect", *aspect),
+                    ("speed_m_s", *speed_m_s),
+                ] {
+                    if !(x.is_finite() && x > 0.0) {
+                        return Err(format!("mission[{i}] (formation): {name} must be > 0"));
                     }
                 }
-                MissionAction::Incident {
-                    p_m,
-                    standoff_m,
-                    altitude_m,
-                    radius_m,
-                } => {
-                    let Some(b) = self.world.nearest_box(*p_m) else {
-                        return bad(format!(
-                            "mission[{i}] (incident): the scenario has no world box (building)"
-                        ));
-                    };
-                    if !(p_m.iter().all(|x| x.is_finite())
-                        && radius_m.is_finite()
-                        && *radius_m > 0.0)
-                    {
-                        return bad(format!(
-                            "mission[{i}] (incident): p_m must be finite and radius_m > 0"
-                        ));
-                    }
-                    if let Err(e) = crate::formation_shapes::standoff(
-                        b.min_m,
-                        b.max_m,
-                        *standoff_m,
-                        *altitude_m,
-                    ) {
-                        return bad(format!("mission[{i}] (incident): {e}"));
-                    }
-                }
-                MissionAction::Formation {
-                    scale_m,
-                    center_m,
-                    yaw_rad,
-                    aspect,
-                    leaders,
-                    path_to_m,
-                    speed_m_s,
-                    ..
-                } => {
-                    let finite = center_m
-                        .iter()
-                        .chain(path_to_m.iter().flatten())
-                        .all(|x| x.is_finite());
-                    if !(finite && yaw_rad.is_finite()) {
-                        return bad(format!("mission[{i}] (formation): center_m, path_to_m and yaw_rad must be finite"));
-                    }
-                    for (name, x) in [
-                        ("scale_m", *scale_m),
-                        ("aspect", *aspect),
-                        ("speed_m_s", *speed_m_s),
-                    ] {
-                        if !(x.is_finite() && x > 0.0) {
-                            return bad(format!("mission[{i}] (formation): {name} must be > 0"));
-                        }
-                    }
-                    if let Some(x) = leaders.iter().find(|x| !ids.contains(x)) {
-                        return bad(format!(
-                            "mission[{i}] (formation): leader {x} is not a vehicle"
-                        ));
-                    }
-                }
-                _ => {}
-            }
-            if let AgentSelector::Named(s) = &m.agents {
-                if s != "all" {
-                    return bad(format!(
-                        "mission[{i}].agents must be \"all\" or a list of ids"
+                if let Some(x) = leaders.iter().find(|x| !ids.contains(x)) {
+                    return Err(format!(
+                        "mission[{i}] (formation): leader {x} is not a vehicle"
                     ));
                 }
             }
-            if let AgentSelector::Ids(list) = &m.agents {
-                if let Some(x) = list.iter().find(|x| !ids.contains(x)) {
-                    return bad(format!("mission[{i}].agents names unknown vehicle {x}"));
-                }
+            _ => {}
+        }
+        if let AgentSelector::Named(s) = &m.agents {
+            if s != "all" {
+                return Err(format!(
+                    "mission[{i}].agents must be \"all\" or a list of ids"
+                ));
+            }
+        }
+        if let AgentSelector::Ids(list) = &m.agents {
+            if let Some(x) = list.iter().find(|x| !ids.contains(x)) {
+                return Err(format!("mission[{i}].agents names unknown vehicle {x}"));
             }
         }
         Ok(())
