@@ -36,17 +36,34 @@
 //! The scenario's `[faults]` table ([`swarm_core::faults::FaultsConfig`]):
 //! dropouts, GPS outliers (once or repeating), gyro bias and extra noise,
 //! applied here to the samples of the vehicles they name.
+//!
+//! # Layout
+//! One sensor per file ([`imu`], [`mocap`], [`gps`], [`baro`]), the firing
+//! [`Schedule`] in `schedule.rs`, the per-vehicle [`SensorSuite`] here.
 
-use crate::multirotor::{MultirotorState, GRAVITY};
+pub mod baro;
+pub mod gps;
+pub mod imu;
+pub mod mocap;
+mod schedule;
+
+pub use baro::Baro;
+pub use gps::Gps;
+pub use imu::Imu;
+pub use mocap::Mocap;
+pub use schedule::Schedule;
+
+use crate::multirotor::MultirotorState;
 use crate::world::Body;
 use nalgebra::Vector3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use swarm_core::scenario::SensorsConfig;
-use swarm_core::so3;
-use swarm_proto::plant_to_agent::{
-    BaroSample, GpsSample, ImuSample, MocapSample, SensorFrame, TruthSample,
+use swarm_proto::plant_to_agent::SensorFrame;
+
+pub use swarm_core::faults::{
+    DropoutFault, FaultsConfig, GpsOutlierFault, GyroBiasFault, NoiseFault, SensorKind,
 };
 
 /// Invalid sensor or fault configuration.
@@ -79,57 +96,7 @@ pub fn sensor_rng(sim_seed: u64, vehicle_id: u32, kind: SensorKind) -> ChaCha8Rn
     rng
 }
 
-// ---------------------------------------------------------------- faults
-pub use swarm_core::faults::{
-    DropoutFault, FaultsConfig, GpsOutlierFault, GyroBiasFault, NoiseFault, SensorKind,
-};
-
-// ---------------------------------------------------------------- schedule
-
-/// When a sensor fires, on the integer physics-step count (module doc).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Schedule {
-    /// `Some(n)`: every `n` steps.
-    every: Option<u64>,
-    /// `rate · dt`: samples per physics step (≤ 1).
-    per_step: f64,
-}
-
-impl Schedule {
-    pub fn new(rate_hz: f64, physics_dt: f64) -> Self {
-        let ratio = 1.0 / (rate_hz * physics_dt);
-        let n = ratio.round();
-        let every = if n >= 1.0 && (ratio - n).abs() <= 1e-9 * n {
-            Some(n as u64)
-        } else {
-            None
-        };
-        Self {
-            every,
-            per_step: rate_hz * physics_dt,
-        }
-    }
-
-    /// Does the sensor fire at physics step `k`?
-    // `u64::is_multiple_of` needs Rust 1.87; the workspace's rust-version is 1.85.
-    #[allow(clippy::manual_is_multiple_of)]
-    pub fn fires(&self, k: u64) -> bool {
-        match self.every {
-            Some(n) => k % n == 0,
-            None => {
-                if k == 0 {
-                    return true;
-                }
-                let a = ((k - 1) as f64 * self.per_step + 1e-9).floor();
-                let b = (k as f64 * self.per_step + 1e-9).floor();
-                b > a
-            }
-        }
-    }
-}
-
-// ---------------------------------------------------------------- sensors
-
+/// Three independent standard normal draws, x then y then z.
 fn normal3(rng: &mut ChaCha8Rng) -> Vector3<f64> {
     Vector3::new(
         StandardNormal.sample(rng),
@@ -138,6 +105,7 @@ fn normal3(rng: &mut ChaCha8Rng) -> Vector3<f64> {
     )
 }
 
+/// Every noise parameter `(name, value)` of `sensor` is finite and ≥ 0.
 fn check_noise(sensor: &'static str, items: &[(&'static str, f64)]) -> Result<(), SensorError> {
     for &(name, value) in items {
         if !(value.is_finite() && value >= 0.0) {
@@ -151,6 +119,7 @@ fn check_noise(sensor: &'static str, items: &[(&'static str, f64)]) -> Result<()
     Ok(())
 }
 
+/// The rate of `sensor` is in `(0, physics rate]`, Hz.
 fn check_rate(sensor: &'static str, rate_hz: f64, physics_dt: f64) -> Result<(), SensorError> {
     let physics_hz = 1.0 / physics_dt;
     if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= physics_hz * (1.0 + 1e-12)) {
@@ -161,53 +130,6 @@ fn check_rate(sensor: &'static str, rate_hz: f64, physics_dt: f64) -> Result<(),
         });
     }
     Ok(())
-}
-
-/// IMU with white noise and bias random walk.
-#[derive(Debug, Clone)]
-pub struct Imu {
-    schedule: Schedule,
-    rng: ChaCha8Rng,
-    accel_sigma: f64,
-    gyro_sigma: f64,
-    accel_bias_step: f64,
-    gyro_bias_step: f64,
-    /// Current accelerometer bias, m/s².
-    pub accel_bias: Vector3<f64>,
-    /// Current gyro bias, rad/s.
-    pub gyro_bias: Vector3<f64>,
-    /// Sum of the body-frame specific force over the physics steps since
-    /// the last sample, m/s², and their count.
-    sf_sum: Vector3<f64>,
-    sf_steps: u32,
-}
-
-/// Motion capture.
-#[derive(Debug, Clone)]
-pub struct Mocap {
-    schedule: Schedule,
-    rng: ChaCha8Rng,
-    pos_sigma: f64,
-    att_sigma: f64,
-}
-
-/// GPS (local frame).
-#[derive(Debug, Clone)]
-pub struct Gps {
-    schedule: Schedule,
-    rng: ChaCha8Rng,
-    pos_sigma: f64,
-    vel_sigma: f64,
-    /// Outliers not yet applied (single-fix outliers are consumed).
-    outlier_next: Vec<f64>,
-}
-
-/// Barometric altitude.
-#[derive(Debug, Clone)]
-pub struct Baro {
-    schedule: Schedule,
-    rng: ChaCha8Rng,
-    sigma: f64,
 }
 
 /// All sensors of one vehicle.
@@ -225,6 +147,7 @@ pub struct SensorSuite {
 impl SensorSuite {
     /// Sensors of vehicle `vehicle_id` for physics step `physics_dt` (s),
     /// random streams from `sim_seed`, faults filtered for this vehicle.
+    /// The configuration is checked in the order IMU, mocap, GPS, baro.
     pub fn new(
         cfg: &SensorsConfig,
         faults: &FaultsConfig,
@@ -236,84 +159,21 @@ impl SensorSuite {
             return Err(SensorError::BadStep(physics_dt));
         }
         faults.validate()?;
-        let ic = &cfg.imu;
-        check_rate("imu", ic.rate_hz, physics_dt)?;
-        check_noise(
-            "imu",
-            &[
-                ("accel_noise_density", ic.accel_noise_density),
-                ("gyro_noise_density", ic.gyro_noise_density),
-                ("accel_bias_random_walk", ic.accel_bias_random_walk),
-                ("gyro_bias_random_walk", ic.gyro_bias_random_walk),
-                ("accel_bias_init_m_s2", ic.accel_bias_init_m_s2),
-                ("gyro_bias_init_rad_s", ic.gyro_bias_init_rad_s),
-            ],
-        )?;
-        let period = 1.0 / ic.rate_hz;
-        let mut rng = sensor_rng(sim_seed, vehicle_id, SensorKind::Imu);
-        let accel_bias = normal3(&mut rng) * ic.accel_bias_init_m_s2;
-        let gyro_bias = normal3(&mut rng) * ic.gyro_bias_init_rad_s;
-        let imu = Imu {
-            schedule: Schedule::new(ic.rate_hz, physics_dt),
-            rng,
-            accel_sigma: ic.accel_noise_density / period.sqrt(),
-            gyro_sigma: ic.gyro_noise_density / period.sqrt(),
-            accel_bias_step: ic.accel_bias_random_walk * period.sqrt(),
-            gyro_bias_step: ic.gyro_bias_random_walk * period.sqrt(),
-            accel_bias,
-            gyro_bias,
-            sf_sum: Vector3::zeros(),
-            sf_steps: 0,
-        };
+        let imu = Imu::new(&cfg.imu, sim_seed, vehicle_id, physics_dt)?;
         let mocap = if cfg.mocap.enabled {
-            let m = &cfg.mocap;
-            check_rate("mocap", m.rate_hz, physics_dt)?;
-            check_noise(
-                "mocap",
-                &[
-                    ("pos_noise_m", m.pos_noise_m),
-                    ("att_noise_rad", m.att_noise_rad),
-                ],
-            )?;
-            Some(Mocap {
-                schedule: Schedule::new(m.rate_hz, physics_dt),
-                rng: sensor_rng(sim_seed, vehicle_id, SensorKind::Mocap),
-                pos_sigma: m.pos_noise_m,
-                att_sigma: m.att_noise_rad,
-            })
+            Some(Mocap::new(&cfg.mocap, sim_seed, vehicle_id, physics_dt)?)
         } else {
             None
         };
         let vehicle_faults = faults.for_vehicle(vehicle_id);
         let gps = if cfg.gps.enabled {
-            let g = &cfg.gps;
-            check_rate("gps", g.rate_hz, physics_dt)?;
-            check_noise(
-                "gps",
-                &[
-                    ("pos_noise_m", g.pos_noise_m),
-                    ("vel_noise_m_s", g.vel_noise_m_s),
-                ],
-            )?;
-            Some(Gps {
-                schedule: Schedule::new(g.rate_hz, physics_dt),
-                rng: sensor_rng(sim_seed, vehicle_id, SensorKind::Gps),
-                pos_sigma: g.pos_noise_m,
-                vel_sigma: g.vel_noise_m_s,
-                outlier_next: vehicle_faults.gps_outliers.iter().map(|o| o.at_s).collect(),
-            })
+            let g = Gps::new(&cfg.gps, &vehicle_faults, sim_seed, vehicle_id, physics_dt)?;
+            Some(g)
         } else {
             None
         };
         let baro = if cfg.baro.enabled {
-            let b = &cfg.baro;
-            check_rate("baro", b.rate_hz, physics_dt)?;
-            check_noise("baro", &[("noise_m", b.noise_m)])?;
-            Some(Baro {
-                schedule: Schedule::new(b.rate_hz, physics_dt),
-                rng: sensor_rng(sim_seed, vehicle_id, SensorKind::Baro),
-                sigma: b.noise_m,
-            })
+            Some(Baro::new(&cfg.baro, sim_seed, vehicle_id, physics_dt)?)
         } else {
             None
         };
@@ -339,7 +199,8 @@ impl SensorSuite {
     }
 
     /// Produce the samples due at physics step `k` (true state `s`, true
-    /// world acceleration `accel_world`) and append them to `frame`.
+    /// world acceleration `accel_world`, m/s²) and append them to `frame`,
+    /// in the order IMU, mocap, GPS, baro.
     pub fn sample(
         &mut self,
         k: u64,
@@ -349,99 +210,25 @@ impl SensorSuite {
     ) {
         let t = self.time_of_step(k);
         let faults = &self.faults;
-
-        let imu = &mut self.imu;
-        // An integrating accelerometer: it reports the mean specific force
-        // over its sample interval (delta-velocity / interval), so short
-        // events such as a touchdown impulse are seen in full, not aliased.
-        imu.sf_sum += s.q.inverse_transform_vector(&(accel_world - GRAVITY));
-        imu.sf_steps += 1;
-        if imu.schedule.fires(k) {
-            let f = faults.noise_factor(SensorKind::Imu, t);
-            let na = normal3(&mut imu.rng) * (imu.accel_sigma * f);
-            let ng = normal3(&mut imu.rng) * (imu.gyro_sigma * f);
-            let specific = imu.sf_sum / f64::from(imu.sf_steps.max(1));
-            imu.sf_sum = Vector3::zeros();
-            imu.sf_steps = 0;
-            let accel = specific + imu.accel_bias + na;
-            let gyro = s.w + imu.gyro_bias + faults.gyro_offset(t) + ng;
-            // Bias random walk to the next sample.
-            imu.accel_bias += normal3(&mut imu.rng) * imu.accel_bias_step;
-            imu.gyro_bias += normal3(&mut imu.rng) * imu.gyro_bias_step;
-            if !faults.dropped(SensorKind::Imu, t) {
-                frame.imu.push(ImuSample {
-                    t,
-                    accel: accel.into(),
-                    gyro: gyro.into(),
-                });
-            }
-        }
-
+        self.imu.sample(k, t, s, accel_world, faults, frame);
         if let Some(m) = &mut self.mocap {
-            if m.schedule.fires(k) {
-                let f = faults.noise_factor(SensorKind::Mocap, t);
-                let dp = normal3(&mut m.rng) * (m.pos_sigma * f);
-                let dth = normal3(&mut m.rng) * (m.att_sigma * f);
-                if !faults.dropped(SensorKind::Mocap, t) {
-                    frame.mocap.push(MocapSample {
-                        t,
-                        p: (s.p + dp).into(),
-                        q_wxyz: so3::quat_to_wxyz(&(s.q * so3::exp(&dth))),
-                    });
-                }
-            }
+            m.sample(k, t, s, faults, frame);
         }
-
         if let Some(g) = &mut self.gps {
-            if g.schedule.fires(k) {
-                let f = faults.noise_factor(SensorKind::Gps, t);
-                let mut p = s.p + normal3(&mut g.rng) * (g.pos_sigma * f);
-                let v = s.v + normal3(&mut g.rng) * (g.vel_sigma * f);
-                for (o, next) in faults.gps_outliers.iter().zip(g.outlier_next.iter_mut()) {
-                    if o.hits(t, next) {
-                        p += Vector3::from(o.offset_m);
-                    }
-                }
-                if !faults.dropped(SensorKind::Gps, t) {
-                    frame.gps.push(GpsSample {
-                        t,
-                        p: p.into(),
-                        v: v.into(),
-                    });
-                }
-            }
+            g.sample(k, t, s, faults, frame);
         }
-
         if let Some(b) = &mut self.baro {
-            if b.schedule.fires(k) {
-                let f = faults.noise_factor(SensorKind::Baro, t);
-                let n: f64 = StandardNormal.sample(&mut b.rng);
-                if !faults.dropped(SensorKind::Baro, t) {
-                    frame.baro.push(BaroSample {
-                        t,
-                        z: s.p.z + n * b.sigma * f,
-                    });
-                }
-            }
+            b.sample(k, t, s, faults, frame);
         }
-    }
-}
-
-/// Ground-truth sample of a state at time `t` (for `truth`-estimator agents).
-pub fn truth_sample(t: f64, s: &MultirotorState) -> TruthSample {
-    TruthSample {
-        t,
-        p: s.p.into(),
-        v: s.v.into(),
-        q_wxyz: so3::quat_to_wxyz(&s.q),
-        w: s.w.into(),
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::multirotor::GRAVITY;
     use swarm_core::scenario::{BaroConfig, GpsConfig, ImuConfig};
+    use swarm_core::so3;
     use swarm_core::G;
 
     const DT: f64 = 1e-3;
