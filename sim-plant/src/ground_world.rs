@@ -28,7 +28,6 @@ use std::collections::BTreeMap;
 use swarm_core::diff_drive::DiffDriveParams;
 use swarm_core::scenario::{GroundConfig, SimConfig, VehicleEntry};
 use swarm_core::so3::wrap_pi;
-use swarm_proto::agent_to_plant::{ActuatorCommand, Telemetry};
 use swarm_proto::plant::EventKind;
 use swarm_proto::plant_to_agent::{SensorFrame, TowerEdgeSample};
 
@@ -401,28 +400,6 @@ impl GroundWorld {
     }
 }
 
-/// The command a robot holds before its first answer: motors off / rotors stopped.
-pub fn idle_command(ground: bool) -> ActuatorCommand {
-    if ground {
-        ActuatorCommand::Wheels {
-            voltage_v: [0.0; 2],
-        }
-    } else {
-        ActuatorCommand::Rotors {
-            speeds_rad_s: [0.0; 4],
-        }
-    }
-}
-
-/// Whether a command is of the kind the vehicle takes (wheels for ground
-/// robots, rotors for multirotors).
-pub fn command_fits(ground: bool, cmd: &ActuatorCommand) -> bool {
-    matches!(
-        (ground, cmd),
-        (true, ActuatorCommand::Wheels { .. }) | (false, ActuatorCommand::Rotors { .. })
-    )
-}
-
 /// The multirotors of `world` as (id, position, collision radius).
 pub fn aerial(world: &World) -> Vec<(u32, [f64; 3], f64)> {
     world
@@ -438,31 +415,6 @@ pub fn min_option(a: Option<f64>, b: Option<f64>) -> Option<f64> {
         (a, None) => a,
         (None, b) => b,
     }
-}
-
-/// One `telemetry.csv` row
-/// (`t,id,mode,x,y,z,ex,ey,ez,rx,ry,rz,vx,vy,vz,roll,pitch,yaw,sx,sy,sz`) of
-/// a ground robot: truth, the agent's estimate and its 1-σ, no reference.
-pub fn telemetry_row(
-    t: f64,
-    id: u32,
-    mode: &str,
-    gt: &GroundTruth,
-    tel: Option<&Telemetry>,
-) -> String {
-    let est = tel
-        .map(|a| format!("{:.6},{:.6},{:.6}", a.p_est[0], a.p_est[1], a.p_est[2]))
-        .unwrap_or_else(|| ",,".into());
-    let sig = tel
-        .map(|a| {
-            let s = a.p_var.map(|v| v.max(0.0).sqrt());
-            format!("{:.6},{:.6},{:.6}", s[0], s[1], s[2])
-        })
-        .unwrap_or_else(|| ",,".into());
-    format!(
-        "{t:.4},{id},{mode},{:.6},{:.6},{:.6},{est},,,,{:.5},{:.5},{:.5},0.00000,0.00000,{:.5},{sig}",
-        gt.p[0], gt.p[1], gt.p[2], gt.v[0], gt.v[1], gt.v[2], gt.yaw_rad
-    )
 }
 
 /// Index of the obstacle whose box is closest to `p`.

@@ -161,10 +161,6 @@ impl Multirotor {
         &self.params
     }
 
-    pub fn options(&self) -> ModelOptions {
-        self.options
-    }
-
     /// Commanded rotor speeds clipped to `[rotor_speed_min, rotor_speed_max]`
     /// (a NaN command is treated as the minimum).
     pub fn clip_command(&self, cmd: &[f64; 4]) -> [f64; 4] {

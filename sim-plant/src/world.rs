@@ -50,7 +50,7 @@ pub const LANDED_EVENT_MIN_HEIGHT_M: f64 = 0.01;
 /// by more than this, m/s² (a tolerance so that exactly-hover thrust rests).
 pub const LIFTOFF_ACCEL_M_S2: f64 = 1e-9;
 
-/// Something that happened during a step (mapped by the node onto
+/// Something that happened during a step (mapped by [`crate::plant`] onto
 /// `swarm_proto::plant::EventKind`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Event {
@@ -290,7 +290,6 @@ pub struct World {
     boxes: Vec<WorldBox>,
     /// Sorted by id.
     bodies: Vec<Body>,
-    t: f64,
     steps: u64,
     stats: WorldStats,
     /// Vehicle pairs (a < b) whose spheres touched after the last step, sorted.
@@ -307,7 +306,6 @@ impl World {
             opts,
             boxes: world.boxes.clone(),
             bodies: Vec::new(),
-            t: 0.0,
             steps: 0,
             stats: WorldStats::default(),
             touching: Vec::new(),
@@ -323,15 +321,6 @@ impl World {
         Self::new(WorldOptions::from_sim(sim), world)
     }
 
-    pub fn options(&self) -> &WorldOptions {
-        &self.opts
-    }
-
-    /// Simulation time, s (sum of the step lengths).
-    pub fn time(&self) -> f64 {
-        self.t
-    }
-
     /// Number of steps taken.
     pub fn steps(&self) -> u64 {
         self.steps
@@ -339,10 +328,6 @@ impl World {
 
     pub fn stats(&self) -> &WorldStats {
         &self.stats
-    }
-
-    pub fn boxes(&self) -> &[WorldBox] {
-        &self.boxes
     }
 
     fn index(&self, id: u32) -> Result<usize, usize> {
@@ -440,7 +425,6 @@ impl World {
         }
         self.check_pairs(&mut events);
         self.check_boxes(&mut events);
-        self.t += dt;
         self.steps += 1;
         events
     }
