@@ -10,9 +10,7 @@ use crate::command_limits::CommandLimits;
 use crate::command_queue::{self, CommandQueue, Origin, Queued};
 use crate::rapid_response::RapidResponse;
 use nalgebra::Vector3;
-use swarm_core::scenario::{
-    EstimatorKind, FormationShapeName, MissionAction, Scenario, VehicleEntry,
-};
+use swarm_core::scenario::{EstimatorKind, MissionAction, Scenario, VehicleEntry};
 use swarm_core::so3;
 use swarm_core::vehicle::MultirotorParams;
 use swarm_formation::mission::{FormationMission, FormationRequest};
@@ -29,7 +27,7 @@ use swarm_multirotor::reference::{Periodic, Reference};
 use swarm_proto::agent_state::AgentState;
 use swarm_proto::agent_to_agent::NeighbourState;
 use swarm_proto::agent_to_plant::{ActuatorCommand, Telemetry};
-use swarm_proto::operator::{CommandKind, CommandWaypoint, FormationShape, RollPass};
+use swarm_proto::operator::{CommandKind, CommandWaypoint, RollPass};
 use swarm_proto::plant_to_agent::SensorFrame;
 use swarm_proto::plausible::Refusal;
 use swarm_proto::trajectory::{FlatOutputs, Trajectory};
@@ -185,19 +183,6 @@ fn agent_command(action: &MissionAction, start: &Vector3<f64>) -> Option<Command
     }
 }
 
-/// The scenario's shape name as the wire's shape.
-fn formation_shape(shape: FormationShapeName) -> FormationShape {
-    match shape {
-        FormationShapeName::Circle => FormationShape::Circle,
-        FormationShapeName::Ellipse => FormationShape::Ellipse,
-        FormationShapeName::Line => FormationShape::Line,
-        FormationShapeName::Square => FormationShape::Square,
-        FormationShapeName::Hexagon => FormationShape::Hexagon,
-        FormationShapeName::Sphere => FormationShape::Sphere,
-        FormationShapeName::RoundedRectangle => FormationShape::RoundedRectangle,
-    }
-}
-
 fn formation_command(action: &MissionAction) -> Option<CommandKind> {
     let MissionAction::Formation {
         shape,
@@ -214,7 +199,7 @@ fn formation_command(action: &MissionAction) -> Option<CommandKind> {
         return None;
     };
     Some(CommandKind::Formation {
-        shape: formation_shape(*shape),
+        shape: *shape,
         scale_m: *scale_m,
         center_m: *center_m,
         yaw_rad: *yaw_rad,

@@ -431,7 +431,7 @@ pub mod formation {
     /// The `formation` steps of a scenario, in time order, read from the
     /// file's own numbers (shape, centre, scale, yaw, aspect, corner).
     pub fn commanded(sc: &crate::commanded::Scenario) -> Vec<CommandedFormation> {
-        use swarm_core::scenario::{FormationShapeName as N, MissionAction};
+        use swarm_core::scenario::MissionAction;
         let mut v: Vec<CommandedFormation> = sc
             .mission
             .iter()
@@ -447,18 +447,7 @@ pub mod formation {
                     speed_m_s,
                     ..
                 } => {
-                    let shape = match shape {
-                        N::Circle => Shape::Circle,
-                        N::Ellipse => Shape::Ellipse { aspect: *aspect },
-                        N::Line => Shape::Line,
-                        N::Square => Shape::Square,
-                        N::Hexagon => Shape::Hexagon,
-                        N::Sphere => Shape::Sphere,
-                        N::RoundedRectangle => Shape::RoundedRectangle {
-                            aspect: *aspect,
-                            corner: *corner,
-                        },
-                    };
+                    let shape = Shape::named(*shape, *aspect, *corner);
                     Some(CommandedFormation {
                         at_s: s.at_s,
                         formation: Formation::new(

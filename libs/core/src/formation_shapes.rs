@@ -21,6 +21,7 @@
 use nalgebra::{Rotation3, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{PI, TAU};
+use swarm_proto::operator::FormationShape;
 
 /// Vertices of the ellipse's polyline used for arc-length spacing.
 const ELLIPSE_POLYLINE: usize = 2048;
@@ -45,6 +46,22 @@ pub enum Shape {
     /// with corners rounded to radius `corner · scale_m`: the curve at a
     /// constant distance around a rectangular footprint ([`standoff`]).
     RoundedRectangle { aspect: f64, corner: f64 },
+}
+
+impl Shape {
+    /// The shape a formation command names, with its parameters (`aspect`
+    /// for the ellipse and the rounded rectangle, `corner` for the latter).
+    pub fn named(name: FormationShape, aspect: f64, corner: f64) -> Self {
+        match name {
+            FormationShape::Circle => Shape::Circle,
+            FormationShape::Ellipse => Shape::Ellipse { aspect },
+            FormationShape::Line => Shape::Line,
+            FormationShape::Square => Shape::Square,
+            FormationShape::Hexagon => Shape::Hexagon,
+            FormationShape::Sphere => Shape::Sphere,
+            FormationShape::RoundedRectangle => Shape::RoundedRectangle { aspect, corner },
+        }
+    }
 }
 
 /// A shape with a pose and a scale.

@@ -23,6 +23,7 @@
 
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+use swarm_proto::operator::FormationShape;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
@@ -587,7 +588,7 @@ pub enum MissionAction {
     /// `center_m`, or the straight path from `center_m` to `path_to_m` at
     /// `speed_m_s`. `agents` selects who receives the step.
     Formation {
-        shape: FormationShapeName,
+        shape: FormationShape,
         /// Size of the shape, m.
         scale_m: f64,
         center_m: [f64; 3],
@@ -667,19 +668,6 @@ impl WorldConfig {
         };
         self.boxes.iter().min_by(|a, b| dist(a).total_cmp(&dist(b)))
     }
-}
-
-/// Shape names of [`MissionAction::Formation`].
-#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
-#[serde(rename_all = "snake_case")]
-pub enum FormationShapeName {
-    Circle,
-    Ellipse,
-    Line,
-    Square,
-    Hexagon,
-    Sphere,
-    RoundedRectangle,
 }
 
 fn default_aspect() -> f64 {
