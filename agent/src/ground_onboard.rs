@@ -18,12 +18,12 @@
 //! starts from the table's `start_guess_m` / `start_guess_yaw_rad` and the
 //! calibration against the base walls finds the true pose.
 
-use swarm_ground::field::Field;
-use swarm_ground::stack::{GroundStack, GroundStackConfig, SensorFrame as StackFrame};
-use swarm_ground::{Pose, TowerEdge};
 use crate::onboard::TickOutput;
 use swarm_core::diff_drive::DiffDriveParams;
 use swarm_core::scenario::{AgentSelector, Scenario, VehicleEntry};
+use swarm_ground::field::Field;
+use swarm_ground::stack::{GroundStack, GroundStackConfig, SensorFrame as StackFrame};
+use swarm_ground::{Pose, TowerEdge};
 use swarm_proto::agent_state::AgentState;
 use swarm_proto::agent_to_plant::{ActuatorCommand, Telemetry};
 use swarm_proto::operator::CommandKind;

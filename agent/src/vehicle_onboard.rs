@@ -3,12 +3,12 @@
 //! [`GroundOnboard`] for differential-drive robots. Both answer a sensor
 //! frame with one [`TickOutput`].
 
-use swarm_multirotor::estimation::FilterStats;
-use swarm_formation::mission::FormationMission;
 use crate::ground_onboard::GroundOnboard;
 use crate::onboard::{Onboard, TickOutput};
 use swarm_core::scenario::{Scenario, VehicleEntry};
 use swarm_core::vehicle::VehicleSpec;
+use swarm_formation::mission::FormationMission;
+use swarm_multirotor::estimation::FilterStats;
 use swarm_proto::operator::CommandKind;
 use swarm_proto::plant_to_agent::SensorFrame;
 

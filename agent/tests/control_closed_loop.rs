@@ -3,8 +3,8 @@
 //! state, no network. Print the figures with `-- --nocapture`.
 
 use nalgebra::Vector3;
-use swarm_multirotor::control::{flat_to_rotor_speeds, Se3Controller, Se3Gains, VehicleState};
 use swarm_core::vehicle::{default_vehicle_dir, MultirotorParams, VehicleSpec};
+use swarm_multirotor::control::{flat_to_rotor_speeds, Se3Controller, Se3Gains, VehicleState};
 use swarm_plant::multirotor::{ModelOptions, Multirotor, MultirotorState};
 use swarm_proto::trajectory::FlatOutputs;
 

@@ -4,9 +4,9 @@
 //! Print the figures with `-- --nocapture`.
 
 use nalgebra::Vector3;
-use swarm_multirotor::control::{Mode, Supervisor, SupervisorConfig, VehicleState};
 use swarm_core::so3;
 use swarm_core::vehicle::{default_vehicle_dir, MultirotorParams, VehicleSpec};
+use swarm_multirotor::control::{Mode, Supervisor, SupervisorConfig, VehicleState};
 use swarm_plant::multirotor::{ModelOptions, Multirotor, MultirotorState};
 use swarm_proto::trajectory::FlatOutputs;
 

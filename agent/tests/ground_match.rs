@@ -5,14 +5,14 @@
 //! Run the long ones with
 //! `cargo test -p swarm-agent --no-default-features --release --test ground_match -- --nocapture`.
 
+use swarm_core::diff_drive::DiffDriveParams;
+use swarm_core::so3::wrap_pi;
+use swarm_core::vehicle::{default_vehicle_dir, VehicleSpec};
 use swarm_ground::ekf::nees;
 use swarm_ground::field::Field;
 use swarm_ground::odometry::Odometry;
 use swarm_ground::stack::{GroundStack, GroundStackConfig, SensorFrame};
 use swarm_ground::{Pose, TowerEdge};
-use swarm_core::diff_drive::DiffDriveParams;
-use swarm_core::so3::wrap_pi;
-use swarm_core::vehicle::{default_vehicle_dir, VehicleSpec};
 use swarm_plant::ground::arena::{ArenaLayout, ArenaObjects, ScriptedOpponent};
 use swarm_plant::ground::diff_drive::{ContactCounts, DiffDrive, Disc, Pose2, SlipModel};
 use swarm_plant::ground::laser_tower::LaserTower;

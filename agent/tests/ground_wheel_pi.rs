@@ -2,9 +2,9 @@
 //! `LoadedWheel` (motor + gearhead + half the robot), encoder-quantised
 //! speed feedback at 1 kHz, as on the robot.
 
-use swarm_ground::wheel_pi::{TickSpeed, WheelPi, WheelPiGains};
 use swarm_core::diff_drive::DiffDriveParams;
 use swarm_core::vehicle::{default_vehicle_dir, VehicleSpec};
+use swarm_ground::wheel_pi::{TickSpeed, WheelPi, WheelPiGains};
 use swarm_plant::ground::dc_motor::LoadedWheel;
 
 fn eurobot() -> DiffDriveParams {

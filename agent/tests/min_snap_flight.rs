@@ -10,8 +10,8 @@ mod common;
 use common::{fly_on_truth, scenario, vehicle, Tick};
 use nalgebra::Vector3;
 use swarm_agent::onboard::mission_commands;
-use swarm_multirotor::planning::fly::{plan_from_reference, FlyOptions};
 use swarm_core::scenario::Scenario;
+use swarm_multirotor::planning::fly::{plan_from_reference, FlyOptions};
 use swarm_proto::operator::CommandKind;
 use swarm_proto::trajectory::FlatOutputs;
 

@@ -8,9 +8,9 @@ mod common;
 
 use common::{fly_on_truth, scenario, vehicle, Tick};
 use nalgebra::Vector3;
-use swarm_multirotor::planning::roll_pass::min_roll_for_slot;
 use swarm_core::scenario::{MissionAction, Scenario};
 use swarm_core::so3;
+use swarm_multirotor::planning::roll_pass::min_roll_for_slot;
 
 /// The run's log and its number of contacts with the world boxes.
 fn fly(sc: &Scenario) -> (Vec<Tick>, usize) {
