@@ -25,8 +25,8 @@ use super::min_snap::{
     SolverChoice, SolverStats, ThrustLimit,
 };
 use super::time_allocation::{
-    initial_times, refine_times, required_time_scale, within_limits, DynamicLimits, RefineOptions,
-    RefineReport,
+    initial_times, norm_of, refine_times, required_time_scale, specific_thrust, within_limits,
+    DynamicLimits, RefineOptions, RefineReport,
 };
 use crate::finite3;
 use serde::{Deserialize, Serialize};
@@ -181,13 +181,6 @@ fn positive(name: &str, v: Option<f64>) -> Result<(), PlanError> {
             Err(invalid(format!("{name} must be > 0, got {x}")))
         }
         _ => Ok(()),
-    }
-}
-
-fn norm3(v: [f64; 3], norm: LimitNorm) -> f64 {
-    match norm {
-        LimitNorm::Euclidean => (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt(),
-        LimitNorm::PerAxis => v[0].abs().max(v[1].abs()).max(v[2].abs()),
     }
 }
 
@@ -370,7 +363,7 @@ fn check_boundary_limits(req: &PlanRequest) -> Result<(), PlanError> {
         if let Some(v) = req.v_max_m_s {
             check(
                 ConstraintFamily::Velocity,
-                norm3(e.velocity_m_s, req.limit_norm),
+                norm_of(e.velocity_m_s, req.limit_norm),
                 v,
                 "speed (m/s)",
             )?;
@@ -378,14 +371,14 @@ fn check_boundary_limits(req: &PlanRequest) -> Result<(), PlanError> {
         if let Some(a) = req.a_max_m_s2 {
             check(
                 ConstraintFamily::Acceleration,
-                norm3(e.acceleration_m_s2, req.limit_norm),
+                norm_of(e.acceleration_m_s2, req.limit_norm),
                 a,
                 "acceleration (m/s²)",
             )?;
         }
         if let Some(t) = req.thrust {
             let a = e.acceleration_m_s2;
-            let thrust = t.mass_kg * (a[0] * a[0] + a[1] * a[1] + (a[2] + G).powi(2)).sqrt();
+            let thrust = t.mass_kg * specific_thrust(a);
             check(
                 ConstraintFamily::Thrust,
                 thrust,

@@ -84,11 +84,17 @@ fn samples(traj: &Trajectory, k: usize) -> impl Iterator<Item = ([f64; 3], [f64;
     })
 }
 
-fn norm_of(v: [f64; 3], norm: LimitNorm) -> f64 {
+/// `|v|` in the limit's norm (Euclidean or largest component).
+pub(super) fn norm_of(v: [f64; 3], norm: LimitNorm) -> f64 {
     match norm {
         LimitNorm::Euclidean => (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt(),
         LimitNorm::PerAxis => v[0].abs().max(v[1].abs()).max(v[2].abs()),
     }
+}
+
+/// Specific thrust `‖a + g e_z‖` needed for the acceleration `a`, m/s².
+pub(super) fn specific_thrust(a: [f64; 3]) -> f64 {
+    (a[0] * a[0] + a[1] * a[1] + (a[2] + G).powi(2)).sqrt()
 }
 
 /// Uniform time scale `α` that makes the sampled peaks of `traj` meet
@@ -149,7 +155,7 @@ pub fn within_limits(
             .a_max_m_s2
             .is_none_or(|am| norm_of(a, limits.norm) <= am * (1.0 + rel_tol));
         let t_ok = r_thrust.is_none_or(|r| {
-            let n = (a[0] * a[0] + a[1] * a[1] + (a[2] + G).powi(2)).sqrt();
+            let n = specific_thrust(a);
             n <= r * (1.0 + rel_tol)
         });
         v_ok && a_ok && t_ok
