@@ -5,14 +5,18 @@
 //!   quaternion order).
 //! * [`vehicle`] — vehicle description files (TOML, SI units in key names).
 //! * [`formation_shapes`] — formation shapes and their slots for `n` robots.
+//! * [`geometry`] — the one planar box (slab test) and point–segment distance.
+//! * [`eurobot`] — the Eurobot table, defined once for the plant and the robot.
 //!
 //! Nothing here does I/O except the explicit `load` functions that read a
 //! file the caller names.
 
 pub mod cargo_env;
 pub mod diff_drive;
+pub mod eurobot;
 pub mod faults;
 pub mod formation_shapes;
+pub mod geometry;
 pub mod pacing;
 pub mod scenario;
 pub mod so3;

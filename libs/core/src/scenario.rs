@@ -358,7 +358,7 @@ impl Default for GroundConfig {
 
 impl GroundConfig {
     /// Size of a Eurobot table, m.
-    pub const TABLE_SIZE_M: [f64; 2] = [3.0, 2.0];
+    pub const TABLE_SIZE_M: [f64; 2] = crate::eurobot::SIZE_M;
 
     /// Index of the table whose rectangle contains the world point `p`.
     pub fn table_of(&self, p: [f64; 3]) -> Option<usize> {

@@ -56,18 +56,6 @@ pub struct FormationMission {
     neighbours_used: usize,
 }
 
-fn shape_of(s: FormationShape, aspect: f64, corner: f64) -> Shape {
-    match s {
-        FormationShape::Circle => Shape::Circle,
-        FormationShape::Ellipse => Shape::Ellipse { aspect },
-        FormationShape::Line => Shape::Line,
-        FormationShape::Square => Shape::Square,
-        FormationShape::Hexagon => Shape::Hexagon,
-        FormationShape::Sphere => Shape::Sphere,
-        FormationShape::RoundedRectangle => Shape::RoundedRectangle { aspect, corner },
-    }
-}
-
 /// Straight path of the centre from `a` to `b`: a smooth ramp (velocity
 /// `V β(τ/T_r)`, `β` the quintic smoothstep) to `speed`, cruise, smooth ramp
 /// down. Shorter paths shrink the ramps and skip the cruise.
@@ -153,7 +141,7 @@ impl FormationMission {
     /// Check a request without applying it.
     pub fn validate(req: &FormationRequest) -> Result<(), String> {
         let f = Formation::new(
-            shape_of(req.shape, req.aspect, req.corner),
+            Shape::named(req.shape, req.aspect, req.corner),
             Vector3::from(req.center_m),
             req.scale_m,
             req.yaw_rad,
@@ -176,7 +164,7 @@ impl FormationMission {
         Self::validate(req)?;
         let center = Vector3::from(req.center_m);
         let f = Formation::new(
-            shape_of(req.shape, req.aspect, req.corner),
+            Shape::named(req.shape, req.aspect, req.corner),
             center,
             req.scale_m,
             req.yaw_rad,
