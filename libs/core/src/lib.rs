@@ -7,6 +7,7 @@
 //! * [`formation_shapes`] — formation shapes and their slots for `n` robots.
 //! * [`geometry`] — the one planar box (slab test) and point–segment distance.
 //! * [`eurobot`] — the Eurobot table, defined once for the plant and the robot.
+//! * [`smoothstep`] — the quintic smoothstep of every smooth ramp.
 //!
 //! Nothing here does I/O except the explicit `load` functions that read a
 //! file the caller names.
@@ -19,6 +20,7 @@ pub mod formation_shapes;
 pub mod geometry;
 pub mod pacing;
 pub mod scenario;
+pub mod smoothstep;
 pub mod so3;
 pub mod vehicle;
 

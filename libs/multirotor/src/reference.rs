@@ -10,6 +10,7 @@
 //! differentiated by Faà di Bruno's formula up to the fourth order.
 
 use nalgebra::Vector3;
+use swarm_core::smoothstep::quintic;
 use swarm_proto::trajectory::{FlatOutputs, Trajectory};
 
 /// One harmonic term `a · sin(k·s + φ)` of a periodic shape.
@@ -47,13 +48,13 @@ pub struct Periodic {
 fn phase(t: f64, len: f64, ramp: f64) -> [f64; 5] {
     // ramp-up part, u = t/ramp in [0,1]
     let up = |t: f64| -> [f64; 5] {
-        let u = (t / ramp).clamp(0.0, 1.0);
+        let [ib, b, db, ddb, dddb] = quintic(t / ramp);
         [
-            ramp * (2.5 * u.powi(4) - 3.0 * u.powi(5) + u.powi(6)),
-            10.0 * u.powi(3) - 15.0 * u.powi(4) + 6.0 * u.powi(5),
-            (30.0 * u * u - 60.0 * u.powi(3) + 30.0 * u.powi(4)) / ramp,
-            (60.0 * u - 180.0 * u * u + 120.0 * u.powi(3)) / (ramp * ramp),
-            (60.0 - 360.0 * u + 360.0 * u * u) / ramp.powi(3),
+            ramp * ib,
+            b,
+            db / ramp,
+            ddb / (ramp * ramp),
+            dddb / ramp.powi(3),
         ]
     };
     let total = len + ramp;

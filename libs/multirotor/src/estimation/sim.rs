@@ -95,10 +95,8 @@ impl Trajectory {
                 let (phi, dphi, ddphi) = if t <= t_start {
                     (0.0, 0.0, 0.0)
                 } else if t < t_start + ramp_s {
-                    let u = (t - t_start) / ramp_s;
-                    let s = u * u * u * (10.0 - 15.0 * u + 6.0 * u * u);
-                    let ds = 30.0 * u * u * (1.0 - u) * (1.0 - u);
-                    let int_s = u.powi(4) * (2.5 - 3.0 * u + u * u);
+                    let [int_s, s, ds, _, _] =
+                        swarm_core::smoothstep::quintic((t - t_start) / ramp_s);
                     (w * ramp_s * int_s, w * s, w * ds / ramp_s)
                 } else {
                     (w * ramp_s * 0.5 + w * (t - t_start - ramp_s), w, 0.0)

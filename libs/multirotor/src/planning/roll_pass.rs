@@ -53,6 +53,7 @@ use super::fly::rotor_check;
 use super::{plan, BoundaryConditions, EndpointState, PlanError, PlanRequest, Waypoint};
 use crate::control::AttitudeSetpoint;
 use nalgebra::{Matrix3, Rotation3, Vector3};
+use swarm_core::smoothstep::quintic;
 use swarm_core::vehicle::MultirotorParams;
 use swarm_core::G;
 use swarm_proto::operator::RollPass;
@@ -102,12 +103,8 @@ pub struct AttitudeSegment {
 
 /// `β`, `β'`, `β''` of the quintic smoothstep on `[0, 1]`.
 fn smoothstep(u: f64) -> [f64; 3] {
-    let u = u.clamp(0.0, 1.0);
-    [
-        u * u * u * (10.0 - 15.0 * u + 6.0 * u * u),
-        30.0 * u * u * (1.0 - u) * (1.0 - u),
-        60.0 * u * (1.0 - u) * (1.0 - 2.0 * u),
-    ]
+    let [_, b, db, ddb, _] = quintic(u);
+    [b, db, ddb]
 }
 
 impl AttitudeSegment {
