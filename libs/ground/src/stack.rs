@@ -258,6 +258,9 @@ impl GroundStack {
         let pose = self.pose();
         let f = &self.config.field;
         let sigma_w = std::f64::consts::SQRT_2 * self.config.params.tower_angle_noise_rad.max(1e-4);
+        // Sighted minus predicted bearing of beacon `b`, on the circle.
+        let residual =
+            |b: &[f64; 2]| swarm_core::so3::wrap_pi(s.bearing_rad - predicted_bearing(pose, *b));
         // Best fixed beacon for this sighting: smallest NIS among those whose
         // angular width matches the predicted range.
         let mut best: Option<(f64, usize)> = None;
@@ -271,7 +274,7 @@ impl GroundStack {
             let nis = if self.localised {
                 self.ekf.bearing_nis(*b, s.bearing_rad)
             } else {
-                let e = swarm_core::so3::wrap_pi(s.bearing_rad - predicted_bearing(pose, *b));
+                let e = residual(b);
                 (e / 5f64.to_radians()).powi(2)
             };
             if width_ok && best.is_none_or(|(n, _)| nis < n) {
@@ -294,10 +297,10 @@ impl GroundStack {
             _ => {
                 // Far from every beacon's prediction: the opponent — unless we
                 // are lost, which the run of rejections tells.
-                let near_any = f.beacons_m.iter().any(|b| {
-                    swarm_core::so3::wrap_pi(s.bearing_rad - predicted_bearing(pose, *b)).abs()
-                        < 3f64.to_radians()
-                });
+                let near_any = f
+                    .beacons_m
+                    .iter()
+                    .any(|b| residual(b).abs() < 3f64.to_radians());
                 if !near_any {
                     self.stats.opponent_sightings += 1;
                     self.opponent.update(pose, &s);
