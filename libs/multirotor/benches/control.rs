@@ -4,8 +4,8 @@
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use nalgebra::Vector3;
-use swarm_multirotor::control::{flat_to_state, Allocator, Se3Controller, Se3Gains, VehicleState};
 use swarm_core::vehicle::{default_vehicle_dir, MultirotorParams, VehicleSpec};
+use swarm_multirotor::control::{flat_to_state, Allocator, Se3Controller, Se3Gains, VehicleState};
 use swarm_proto::trajectory::FlatOutputs;
 
 fn crazyflie() -> MultirotorParams {
