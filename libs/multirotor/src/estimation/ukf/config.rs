@@ -134,7 +134,8 @@ pub struct UkfConfig {
     /// Capacity of the late-measurement buffer (all sensors).
     pub measurement_buffer_len: usize,
     /// A sensor silent for longer than this, s, counts as a dropout; its
-    /// first fused sample afterwards is reported in [`Ukf::last_recovery`].
+    /// first fused sample afterwards is reported in
+    /// [`Ukf::last_recovery`](super::Ukf::last_recovery).
     pub dropout_gap_s: f64,
     /// Magnitude of gravity, m/s² (world z-up, g = (0, 0, −g)).
     pub gravity_m_s2: f64,
