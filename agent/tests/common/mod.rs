@@ -1,7 +1,7 @@
 //! The closed loop shared by the flight tests: the real [`Onboard`] on the
-//! TRUE state against the plant's world (RK4 at the scenario's physics
-//! rate, motor lag, the scenario's world boxes and contact checks), in
-//! lockstep at the control rate, without the network.
+//! TRUE state against the plant's own pure loop ([`Plant`]: RK4 at the
+//! scenario's physics rate, motor lag, the scenario's world boxes and
+//! contact checks), in lockstep at the control rate, without the network.
 
 // Each test file that includes this module uses part of it.
 #![allow(dead_code)]
@@ -9,11 +9,10 @@ use nalgebra::{UnitQuaternion, Vector3};
 use std::path::Path;
 use swarm_agent::onboard::Onboard;
 use swarm_core::scenario::{EstimatorKind, Scenario};
-use swarm_core::so3;
 use swarm_core::vehicle::{default_vehicle_dir, MultirotorParams, VehicleSpec};
-use swarm_plant::world::{initial_state, Event, World};
+use swarm_plant::plant::{load_vehicle_specs, Plant, PlantOptions, TickInput};
 use swarm_proto::agent_to_plant::ActuatorCommand;
-use swarm_proto::plant_to_agent::{SensorFrame, TruthSample};
+use swarm_proto::plant::EventKind;
 
 /// A shipped scenario of `deploy/scenarios/`.
 pub fn scenario(name: &str) -> Scenario {
@@ -59,58 +58,62 @@ pub fn fly_on_truth(sc: &Scenario) -> Vec<Tick> {
 
 /// [`fly_on_truth`], calling `before_tick(t, onboard)` before every tick
 /// (to send operator commands as the node would); returns the onboard too.
+///
+/// The loop is the plant's own ([`Plant::frames`], [`Plant::tick`]) with
+/// the scenario cut to its first vehicle, which runs the `truth`
+/// estimator: the frames carry the true state at the tick.
 pub fn fly_on_truth_with(
     sc: &Scenario,
     mut before_tick: impl FnMut(f64, &mut Onboard),
 ) -> (Vec<Tick>, Onboard) {
-    let mut entry = sc.vehicles[0].clone();
-    entry.estimator = EstimatorKind::Truth;
+    let mut sc = sc.clone();
+    sc.vehicles.truncate(1);
+    sc.vehicles[0].estimator = EstimatorKind::Truth;
+    let entry = sc.vehicles[0].clone();
     let params = vehicle(&entry.vehicle);
-    let mut onboard = Onboard::new(sc, &entry, params.clone()).unwrap();
-    let mut world = World::from_config(&sc.sim, &sc.world);
-    world
-        .add(entry.id, params.clone(), initial_state(&entry, &params))
-        .unwrap();
-    let dt_phys = 1.0 / sc.sim.physics_hz;
-    let steps = (sc.sim.physics_hz / sc.sim.control_hz).round() as usize;
-    let dt = dt_phys * steps as f64;
-    let ticks = (sc.duration_s / dt).round() as u64;
+    let mut onboard = Onboard::new(&sc, &entry, params.clone()).unwrap();
+    let specs = load_vehicle_specs(&sc, &default_vehicle_dir()).unwrap();
+    let mut plant = Plant::new(&sc, &specs, PlantOptions::default()).unwrap();
+    plant.admit_join(entry.id, specs[0].name()).unwrap();
+    plant.join(entry.id).entered.unwrap();
+    let ticks = (sc.duration_s / plant.dt()).round() as u64;
     let mut log = Vec::new();
-    for tick in 0..ticks {
-        let t = tick as f64 * dt;
-        let s = world.body(entry.id).unwrap().state;
-        let mut frame = SensorFrame::new(entry.id, tick, t, dt);
-        frame.truth = Some(TruthSample {
-            t,
-            p: s.p.into(),
-            v: s.v.into(),
-            q_wxyz: so3::quat_to_wxyz(&s.q),
-            w: s.w.into(),
-        });
+    for _ in 0..ticks {
+        let t = plant.time();
+        let s = plant.world().body(entry.id).unwrap().state;
+        let frame = plant.frames([entry.id]).pop().expect("a frame");
+        assert!(
+            frame.truth.is_some(),
+            "the truth estimator gets the true state"
+        );
         before_tick(t, &mut onboard);
         let out = onboard.step(&frame);
-        let ActuatorCommand::Rotors { speeds_rad_s } = out.command else {
-            panic!(
-                "a multirotor onboard sent a non-rotor command: {:?}",
-                out.command
-            );
-        };
-        world.set_command(entry.id, speeds_rad_s).unwrap();
-        let mut contacts = 0;
-        for _ in 0..steps {
-            contacts += world
-                .step(dt_phys)
-                .iter()
-                .filter(|e| matches!(e, Event::ObstacleContact { .. }))
-                .count();
-        }
+        assert!(
+            matches!(out.command, ActuatorCommand::Rotors { .. }),
+            "a multirotor onboard sent a non-rotor command: {:?}",
+            out.command
+        );
+        let (mode, p_ref) = (
+            out.telemetry.mode.clone(),
+            out.telemetry.p_ref.map(Vector3::from),
+        );
+        let done = plant.tick(&TickInput::answered([(
+            entry.id,
+            out.command,
+            out.telemetry,
+        )]));
+        let obstacle_contacts = done
+            .events
+            .iter()
+            .filter(|e| matches!(e.event, EventKind::ObstacleContact { .. }))
+            .count();
         log.push(Tick {
             t,
             p: s.p,
             q: s.q,
-            mode: out.telemetry.mode.clone(),
-            p_ref: out.telemetry.p_ref.map(Vector3::from),
-            obstacle_contacts: contacts,
+            mode,
+            p_ref,
+            obstacle_contacts,
         });
     }
     (log, onboard)
