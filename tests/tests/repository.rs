@@ -154,3 +154,84 @@ fn no_shipped_file_points_outside_the_repository() {
         found.join("\n")
     );
 }
+
+/// The workspace crates `package` links (normal dependencies, resolved for
+/// that package alone, as `cargo build -p package` does), by `cargo tree`.
+fn linked_workspace_crates(package: &str) -> Vec<String> {
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let mut cmd = Command::new(cargo);
+    swarm_core::cargo_env::scrub_package_environment(&mut cmd);
+    let out = cmd
+        .current_dir(workspace())
+        .args(["tree", "-p", package, "-e", "normal", "--prefix", "none"])
+        .output()
+        .expect("running cargo tree");
+    assert!(
+        out.status.success(),
+        "cargo tree -p {package}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut crates: Vec<String> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter_map(|l| l.split_whitespace().next())
+        .filter(|c| c.starts_with("swarm-"))
+        .map(str::to_string)
+        .collect();
+    crates.sort();
+    crates.dedup();
+    crates
+}
+
+#[test]
+fn each_crate_links_only_the_domains_it_uses() {
+    let deploy = linked_workspace_crates("swarm-deploy");
+    eprintln!("swarm-deploy links {deploy:?}");
+    // the launcher plans (swarm plan) and runs the coordinator's dispatch,
+    // but has no formation, ground-robot, agent or plant code in it
+    assert!(
+        deploy.contains(&"swarm-multirotor".to_string()),
+        "{deploy:?}"
+    );
+    for absent in [
+        "swarm-formation",
+        "swarm-ground",
+        "swarm-agent",
+        "swarm-plant",
+    ] {
+        assert!(
+            !deploy.iter().any(|c| c == absent),
+            "swarm-deploy links {absent}: {deploy:?}"
+        );
+    }
+    // the domain libraries never import each other
+    for (lib, others) in [
+        ("swarm-multirotor", ["swarm-formation", "swarm-ground"]),
+        ("swarm-formation", ["swarm-multirotor", "swarm-ground"]),
+        ("swarm-ground", ["swarm-multirotor", "swarm-formation"]),
+    ] {
+        let linked = linked_workspace_crates(lib);
+        for o in others {
+            assert!(
+                !linked.iter().any(|c| c == o),
+                "{lib} links {o}: {linked:?}"
+            );
+        }
+        // and no Zenoh or network code
+        assert!(
+            !linked.iter().any(|c| c == "swarm-net"),
+            "{lib}: {linked:?}"
+        );
+    }
+    let plant = linked_workspace_crates("swarm-plant");
+    for absent in [
+        "swarm-agent",
+        "swarm-multirotor",
+        "swarm-formation",
+        "swarm-ground",
+    ] {
+        assert!(
+            !plant.iter().any(|c| c == absent),
+            "swarm-plant links {absent}: {plant:?}"
+        );
+    }
+}
