@@ -1,7 +1,8 @@
 //! The onboard software of one differential-drive ground robot: the pure
 //! [`GroundStack`] (odometry, bearing EKF, strategy FSM, wheel PI) behind the
-//! same `step(frame) -> TickOutput` shape as the multirotor
-//! [`crate::onboard::Onboard`], so the node only moves bytes.
+//! same [`VehicleSoftware`](crate::vehicle_onboard::VehicleSoftware)
+//! trait as the multirotor [`crate::onboard::Onboard`], so the node only
+//! moves bytes.
 //!
 //! Per lockstep tick (1 kHz — the wheel PI runs here, on the agent, and its
 //! gains are designed for a 1 ms period, see `ground/wheel_pi.rs`) the frame
@@ -18,7 +19,7 @@
 //! starts from the table's `start_guess_m` / `start_guess_yaw_rad` and the
 //! calibration against the base walls finds the true pose.
 
-use crate::onboard::TickOutput;
+use crate::vehicle_onboard::TickOutput;
 use swarm_core::diff_drive::DiffDriveParams;
 use swarm_core::scenario::{AgentSelector, Scenario, VehicleEntry};
 use swarm_ground::field::Field;

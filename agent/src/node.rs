@@ -1,5 +1,5 @@
 //! The agent's runtime shell: tokio + Zenoh around the vehicle's onboard
-//! software ([`crate::vehicle_onboard::VehicleOnboard`]: the multirotor
+//! software ([`crate::vehicle_onboard::VehicleSoftware`]: the multirotor
 //! [`crate::onboard::Onboard`] or the ground robot's
 //! [`crate::ground_onboard::GroundOnboard`], chosen by the vehicle file's kind).
 //!
@@ -12,8 +12,7 @@
 use crate::command_limits::{
     check_frame_order, CommandLimits, MAX_COMMAND_BYTES, MAX_INCIDENT_BYTES, MAX_NEIGHBOUR_BYTES,
 };
-use crate::onboard::TickOutput;
-use crate::vehicle_onboard::VehicleOnboard;
+use crate::vehicle_onboard::{self, TickOutput, VehicleSoftware};
 use anyhow::{anyhow, bail, Context, Result};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -100,7 +99,7 @@ enum Input {
 
 /// What the sensor-frame callback owns: the onboard software and its outputs.
 struct Tick {
-    onboard: VehicleOnboard,
+    onboard: Box<dyn VehicleSoftware>,
     stats: DecodeStats,
     joined: bool,
     next_state_t: f64,
@@ -114,7 +113,7 @@ struct Tick {
 }
 
 impl Tick {
-    fn new(onboard: VehicleOnboard) -> Self {
+    fn new(onboard: Box<dyn VehicleSoftware>) -> Self {
         Self {
             onboard,
             stats: DecodeStats::default(),
@@ -144,7 +143,7 @@ struct Setup {
     entry: VehicleEntry,
     vehicle_name: String,
     limits: Arc<CommandLimits>,
-    onboard: VehicleOnboard,
+    onboard: Box<dyn VehicleSoftware>,
 }
 
 impl Setup {
@@ -170,7 +169,7 @@ impl Setup {
                 _ => None,
             },
         ));
-        let onboard = VehicleOnboard::new(&scenario, &entry, spec)
+        let onboard = vehicle_onboard::for_vehicle(&scenario, &entry, spec)
             .map_err(|e| anyhow!("agent {}: building the onboard software: {e}", args.id))?;
         Ok(Self {
             entry,

@@ -9,6 +9,7 @@
 use crate::command_limits::CommandLimits;
 use crate::command_queue::{self, CommandQueue, Origin, Queued};
 use crate::rapid_response::RapidResponse;
+use crate::vehicle_onboard::TickOutput;
 use nalgebra::Vector3;
 use swarm_core::scenario::{EstimatorKind, MissionAction, Scenario, VehicleEntry};
 use swarm_core::so3;
@@ -25,7 +26,6 @@ use swarm_multirotor::planning::fly::{plan_from_reference, FlyOptions};
 use swarm_multirotor::planning::roll_pass::{plan_roll_pass, AttitudeSegment};
 use swarm_multirotor::reference::{Periodic, Reference};
 use swarm_proto::agent_state::AgentState;
-use swarm_proto::agent_to_agent::NeighbourState;
 use swarm_proto::agent_to_plant::{ActuatorCommand, Telemetry};
 use swarm_proto::operator::{CommandKind, CommandWaypoint, RollPass};
 use swarm_proto::plant_to_agent::SensorFrame;
@@ -105,18 +105,6 @@ pub enum OnboardError {
     Formation(#[from] swarm_formation::FormationConfigError),
     #[error("scenario [formation] table: {0}")]
     FormationTable(String),
-}
-
-/// What one tick produced.
-#[derive(Debug, Clone)]
-pub struct TickOutput {
-    pub command: ActuatorCommand,
-    pub telemetry: Telemetry,
-    /// The public state (CONTRACT key), when an estimate exists.
-    pub state: Option<AgentState>,
-    /// The anonymous formation message to publish on the own cell's key
-    /// (formation mode, behaviour steps only).
-    pub neighbour: Option<NeighbourState>,
 }
 
 pub struct Onboard {

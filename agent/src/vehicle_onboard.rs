@@ -1,100 +1,129 @@
-//! The onboard software of whichever vehicle kind the agent drives, chosen
-//! from the vehicle file's `kind`: [`Onboard`] for multirotors,
-//! [`GroundOnboard`] for differential-drive robots. Both answer a sensor
+//! The onboard software of whichever vehicle kind the agent drives, behind
+//! one trait, [`VehicleSoftware`]: [`Onboard`] for multirotors,
+//! [`GroundOnboard`] for differential-drive robots, chosen by
+//! [`for_vehicle`] from the vehicle file's `kind`. Each answers a sensor
 //! frame with one [`TickOutput`].
 
 use crate::ground_onboard::GroundOnboard;
-use crate::onboard::{Onboard, TickOutput};
+use crate::onboard::Onboard;
 use swarm_core::scenario::{Scenario, VehicleEntry};
 use swarm_core::vehicle::VehicleSpec;
 use swarm_formation::mission::FormationMission;
 use swarm_multirotor::estimation::FilterStats;
-use swarm_proto::operator::CommandKind;
+use swarm_proto::agent_state::AgentState;
+use swarm_proto::agent_to_agent::NeighbourState;
+use swarm_proto::agent_to_plant::{ActuatorCommand, Telemetry};
+use swarm_proto::operator::{CommandKind, Incident};
 use swarm_proto::plant_to_agent::SensorFrame;
+use swarm_proto::plausible::Refusal;
+use swarm_proto::RejectClass;
 
-pub enum VehicleOnboard {
-    Multirotor(Box<Onboard>),
-    Ground(Box<GroundOnboard>),
+/// What one tick produced.
+#[derive(Debug, Clone)]
+pub struct TickOutput {
+    pub command: ActuatorCommand,
+    pub telemetry: Telemetry,
+    /// The public state (CONTRACT key), when an estimate exists.
+    pub state: Option<AgentState>,
+    /// The anonymous formation message to publish on the own cell's key
+    /// (formation mode, behaviour steps only).
+    pub neighbour: Option<NeighbourState>,
 }
 
-impl VehicleOnboard {
-    pub fn new(
-        scenario: &Scenario,
-        entry: &VehicleEntry,
-        spec: VehicleSpec,
-    ) -> Result<Self, String> {
-        match spec {
-            VehicleSpec::Multirotor(m) => Onboard::new(scenario, entry, m)
-                .map(|o| Self::Multirotor(Box::new(o)))
-                .map_err(|e| e.to_string()),
-            VehicleSpec::DiffDrive(d) => GroundOnboard::new(scenario, entry, d)
-                .map(|o| Self::Ground(Box::new(o)))
-                .map_err(|e| e.to_string()),
-        }
-    }
+/// The onboard software of one vehicle: pure (no I/O, no clock), stepped by
+/// the node once per lockstep tick.
+pub trait VehicleSoftware: Send {
+    /// One control tick.
+    fn step(&mut self, frame: &SensorFrame) -> TickOutput;
 
-    pub fn step(&mut self, frame: &SensorFrame) -> TickOutput {
-        match self {
-            Self::Multirotor(o) => o.step(frame),
-            Self::Ground(o) => o.step(frame),
-        }
-    }
+    /// An operator command, to run at simulation time `at_t` (now if
+    /// `None`); refused with its reason.
+    fn command(&mut self, at_t: Option<f64>, cmd: CommandKind) -> Result<(), Refusal>;
 
     /// The multirotor UKF's counters, when it is the estimator.
-    pub fn filter_stats(&self) -> Option<FilterStats> {
-        match self {
-            Self::Multirotor(o) => o.filter_stats(),
-            Self::Ground(_) => None,
-        }
-    }
-
-    pub fn command(
-        &mut self,
-        at_t: Option<f64>,
-        cmd: CommandKind,
-    ) -> Result<(), swarm_proto::plausible::Refusal> {
-        match self {
-            Self::Multirotor(o) => o.command(at_t, cmd),
-            Self::Ground(o) => o.command(at_t, cmd).map_err(|e| {
-                swarm_proto::plausible::Refusal::new(swarm_proto::RejectClass::Invalid, e)
-            }),
-        }
+    fn filter_stats(&self) -> Option<FilterStats> {
+        None
     }
 
     /// Queued commands dropped by the operator's stop-class commands and
-    /// health landings (ground robots queue none).
-    pub fn dropped_commands(&self) -> u64 {
-        match self {
-            Self::Multirotor(o) => o.dropped_commands(),
-            Self::Ground(_) => 0,
-        }
+    /// health landings.
+    fn dropped_commands(&self) -> u64 {
+        0
     }
 
-    /// An incident report (multirotors only).
-    pub fn incident(
-        &mut self,
-        inc: &swarm_proto::operator::Incident,
-        coordinator_alive: bool,
-    ) -> Result<(), String> {
-        match self {
-            Self::Multirotor(o) => o.incident(inc, coordinator_alive),
-            Self::Ground(_) => Err("ground robots do not answer incidents".into()),
-        }
+    /// An incident report.
+    fn incident(&mut self, _inc: &Incident, _coordinator_alive: bool) -> Result<(), String> {
+        Err("this vehicle does not answer incidents".into())
     }
 
-    /// The formation behaviour (multirotors only; ground robots keep to
-    /// their strategy and take no part in formations).
-    pub fn formation(&self) -> Option<&FormationMission> {
-        match self {
-            Self::Multirotor(o) => Some(o.formation()),
-            Self::Ground(_) => None,
-        }
+    /// The formation behaviour, for vehicles that fly formations.
+    fn formation(&self) -> Option<&FormationMission> {
+        None
     }
 
-    pub fn formation_mut(&mut self) -> Option<&mut FormationMission> {
-        match self {
-            Self::Multirotor(o) => Some(o.formation_mut()),
-            Self::Ground(_) => None,
-        }
+    fn formation_mut(&mut self) -> Option<&mut FormationMission> {
+        None
+    }
+}
+
+/// The onboard software for `spec`'s kind.
+pub fn for_vehicle(
+    scenario: &Scenario,
+    entry: &VehicleEntry,
+    spec: VehicleSpec,
+) -> Result<Box<dyn VehicleSoftware>, String> {
+    match spec {
+        VehicleSpec::Multirotor(m) => Onboard::new(scenario, entry, m)
+            .map(|o| Box::new(o) as Box<dyn VehicleSoftware>)
+            .map_err(|e| e.to_string()),
+        VehicleSpec::DiffDrive(d) => GroundOnboard::new(scenario, entry, d)
+            .map(|o| Box::new(o) as Box<dyn VehicleSoftware>)
+            .map_err(|e| e.to_string()),
+    }
+}
+
+impl VehicleSoftware for Onboard {
+    fn step(&mut self, frame: &SensorFrame) -> TickOutput {
+        Onboard::step(self, frame)
+    }
+
+    fn command(&mut self, at_t: Option<f64>, cmd: CommandKind) -> Result<(), Refusal> {
+        Onboard::command(self, at_t, cmd)
+    }
+
+    fn filter_stats(&self) -> Option<FilterStats> {
+        Onboard::filter_stats(self)
+    }
+
+    fn dropped_commands(&self) -> u64 {
+        Onboard::dropped_commands(self)
+    }
+
+    fn incident(&mut self, inc: &Incident, coordinator_alive: bool) -> Result<(), String> {
+        Onboard::incident(self, inc, coordinator_alive)
+    }
+
+    fn formation(&self) -> Option<&FormationMission> {
+        Some(Onboard::formation(self))
+    }
+
+    fn formation_mut(&mut self) -> Option<&mut FormationMission> {
+        Some(Onboard::formation_mut(self))
+    }
+}
+
+/// Ground robots keep to their match strategy: no operator flight commands,
+/// no incidents, no formations.
+impl VehicleSoftware for GroundOnboard {
+    fn step(&mut self, frame: &SensorFrame) -> TickOutput {
+        GroundOnboard::step(self, frame)
+    }
+
+    fn command(&mut self, at_t: Option<f64>, cmd: CommandKind) -> Result<(), Refusal> {
+        GroundOnboard::command(self, at_t, cmd).map_err(|e| Refusal::new(RejectClass::Invalid, e))
+    }
+
+    fn incident(&mut self, _inc: &Incident, _coordinator_alive: bool) -> Result<(), String> {
+        Err("ground robots do not answer incidents".into())
     }
 }
