@@ -372,6 +372,23 @@ impl GroundWorld {
         })
     }
 
+    /// The drive model of robot `id`: its true pose and footprint corners
+    /// in its table's coordinates, its encoders and contact counts.
+    pub fn drive(&self, id: u32) -> Option<&DiffDrive> {
+        self.robots.get(&id).map(|r| &r.drive)
+    }
+
+    /// Move robot `id` to `pose` (its table's coordinates) without its
+    /// encoders or tower knowing: a kidnapping, for relocalisation tests.
+    pub fn set_pose(&mut self, id: u32, pose: Pose2) -> Result<(), GroundWorldError> {
+        let r = self
+            .robots
+            .get_mut(&id)
+            .ok_or(GroundWorldError::Unknown(id))?;
+        r.drive.set_pose(pose);
+        Ok(())
+    }
+
     /// Whether the robot's centre is inside its base (table coordinates).
     pub fn in_base(&self, id: u32) -> Option<bool> {
         let r = self.robots.get(&id)?;

@@ -31,6 +31,7 @@ mod tests;
 pub use fleet::Observation;
 pub use row::{TelemetryRow, TELEMETRY_HEADER};
 
+use crate::ground::diff_drive::Pose2;
 use crate::ground_world::{self, GroundEvent, GroundWorld, GroundWorldError};
 use crate::scoring::Scorer;
 use crate::sensors::{SensorError, SensorSuite};
@@ -403,6 +404,13 @@ impl Plant {
     /// The ground robots' world.
     pub fn ground(&self) -> &GroundWorld {
         &self.worlds.ground
+    }
+
+    /// Move ground robot `id` to `pose` (its table's coordinates) before
+    /// the next tick, unknown to its sensors: a kidnapping
+    /// ([`GroundWorld::set_pose`]).
+    pub fn set_ground_pose(&mut self, id: u32, pose: Pose2) -> Result<(), GroundWorldError> {
+        self.worlds.ground.set_pose(id, pose)
     }
 
     /// The true state of vehicle `id`, whatever its kind; `None` when it is

@@ -223,3 +223,84 @@ fn admission_late_entry_and_missed_ticks() {
     assert_eq!(left.event, EventKind::AgentLeft { id: 1 });
     assert!(p.world().body(1).is_none() && p.frames([1]).is_empty());
 }
+
+/// A ground robot without slip under equal wheel voltages drives straight:
+/// heading and lateral position stay, and the distance travelled is the
+/// wheel radius times the wheel angle the encoders count (to one count).
+/// A kidnapping moves it sideways without its encoders seeing it.
+#[test]
+fn a_ground_robot_drives_straight_and_can_be_kidnapped() {
+    let text = r#"
+name = "drive"
+duration_s = 0.5
+[sim]
+physics_hz = 1000.0
+control_hz = 1000.0
+[ground]
+slip_variance_per_m = 0.0
+slip_scale_error = [0.0, 0.0]
+[[ground.tables]]
+origin_m = [0.0, 0.0]
+[[vehicles]]
+id = 4
+vehicle = "eurobot"
+p = [0.5, 0.5, 0.0]
+"#;
+    let sc = Scenario::from_toml(text, Path::new("drive.toml")).unwrap();
+    let specs = load_vehicle_specs(&sc, &default_vehicle_dir()).unwrap();
+    let VehicleSpec::DiffDrive(params) = &specs[0] else {
+        panic!("eurobot is a ground robot");
+    };
+    let mut p = Plant::new(&sc, &specs, PlantOptions::default()).unwrap();
+    p.join(4).entered.unwrap();
+    assert_eq!(
+        p.idle_command(4),
+        ActuatorCommand::Wheels {
+            voltage_v: [0.0; 2]
+        }
+    );
+    let wheels = ActuatorCommand::Wheels {
+        voltage_v: [3.0; 2],
+    };
+    let (mut edges, mut rows) = (0, Vec::new());
+    while !p.done() {
+        if p.current_tick() == 250 {
+            let mut pose = p.ground().drive(4).unwrap().pose();
+            pose.y_m += 0.1;
+            p.set_ground_pose(4, pose).unwrap();
+        }
+        let f = p.frames([4]).pop().unwrap();
+        assert!(f.encoder_ticks.is_some() && f.imu.is_empty());
+        edges += f.tower_edges.len();
+        let tel = telemetry([0.0; 3], Some([9.0; 3]), "drive");
+        rows.extend(p.tick(&TickInput::answered([(4, wheels, tel)])).rows);
+    }
+    let o = p.observe(4).unwrap();
+    let ticks = p.ground().drive(4).unwrap().encoder_ticks();
+    let rolled = ticks[0] as f64 * params.rad_per_tick() * params.wheel_radius_m;
+    let quantum = params.rad_per_tick() * params.wheel_radius_m;
+    assert_eq!(ticks[0], ticks[1]);
+    assert!(rolled > 0.05, "rolled {rolled} m");
+    assert!(
+        (o.p.x - 0.5 - rolled).abs() <= 2.0 * quantum,
+        "x {} rolled {rolled}",
+        o.p.x
+    );
+    assert!((o.p.y - 0.6).abs() < 1e-9 && o.rpy[2].abs() < 1e-9, "{o:?}");
+    assert_eq!((o.p.z, o.rpy[0], o.rpy[1]), (0.0, 0.0, 0.0));
+    assert!(edges > 0);
+    // Ground rows: no reference, level, on the floor.
+    let r = &rows[1];
+    assert_eq!(r.reference, None);
+    let line = r.to_string();
+    let cols: Vec<&str> = line.split(',').collect();
+    assert_eq!(cols.len(), TELEMETRY_HEADER.split(',').count());
+    assert_eq!(&cols[9..12], &["", "", ""]);
+    assert_eq!(&cols[14..17], &["0.00000", "0.00000", "0.00000"]);
+    let report = p.report(true);
+    assert_eq!((report.collisions, report.score), (0, Some(0)));
+    assert!(
+        report.track_rmse_m.is_none(),
+        "ground robots are not scored on a reference"
+    );
+}
