@@ -1,8 +1,11 @@
 //! The plant's runtime shell: owns simulation time and runs the lockstep
 //! loop of the pure [`Plant`] over Zenoh (see [`crate::lockstep`]).
 //!
-//! Per control tick: publish one [`SensorFrame`] per member agent, wait for
-//! every member's [`Actuators`] for that tick (or the deadline), then hand
+//! Per control tick: publish one sensor frame
+//! ([`SensorFrame`](swarm_proto::plant_to_agent::SensorFrame)) per member
+//! agent, wait for every member's actuators
+//! ([`Actuators`](swarm_proto::agent_to_plant::Actuators)) for that tick (or
+//! the deadline), then hand
 //! the commands to [`Plant::tick`], which scores and logs the tick and
 //! advances the physics `physics_hz / control_hz` RK4 steps with the
 //! commands held, sampling the sensors at every physics step.

@@ -1,8 +1,9 @@
 //! The plant's core loop, pure: every vehicle of a run, its sensors, the
 //! scorer and the run's counters in one [`Plant`] (a bundle in the manner
 //! of rapier's physics pipeline: the caller owns it and drives it). No
-//! network, no clock, no files: the Zenoh node ([`crate::node`]) and the
-//! in-process test harnesses feed it commands and carry its outputs.
+//! network, no clock, no files: the Zenoh node (`node`, the `runtime`
+//! feature) and the in-process test harnesses feed it commands and carry
+//! its outputs.
 //!
 //! # One control tick
 //! With `n = physics_hz / control_hz` physics steps of `dt = 1/physics_hz`
