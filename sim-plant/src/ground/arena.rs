@@ -1,75 +1,12 @@
 //! The Eurobot table: 3 m × 2 m with walls, fixed obstacles (axis-aligned
 //! boxes), three retro-reflective beacons just outside the border, target
-//! objects, the base zone, and a scripted opponent.
-//!
-//! Frame: origin at a table corner, x along the 3 m side, y along the 2 m
-//! side, z up. Beacon layout (Eurobot rules of the report's era, the report
-//! itself does not give it): two beacons at the corners of the short side
-//! `x = 0` and one in the middle of the opposite short side `x = 3`, each
-//! centred 50 mm outside the border. Our base is the corner zone at
-//! `x = 0, y = 2`; the opponent's is the mirror corner at `x = 3`.
+//! objects, the base zone, and a scripted opponent. The table's numbers are
+//! [`swarm_core::eurobot`], the same the ground robot's map is built from.
 
 use serde::{Deserialize, Serialize};
+use swarm_core::eurobot;
 
-/// Axis-aligned box `[min, max]`, m.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Aabb {
-    pub min_m: [f64; 2],
-    pub max_m: [f64; 2],
-}
-
-impl Aabb {
-    pub fn new(min_m: [f64; 2], max_m: [f64; 2]) -> Self {
-        Self { min_m, max_m }
-    }
-
-    /// The box grown by `r` on every side.
-    pub fn inflated(&self, r: f64) -> Self {
-        Self {
-            min_m: [self.min_m[0] - r, self.min_m[1] - r],
-            max_m: [self.max_m[0] + r, self.max_m[1] + r],
-        }
-    }
-
-    pub fn contains(&self, p: [f64; 2]) -> bool {
-        p[0] >= self.min_m[0]
-            && p[0] <= self.max_m[0]
-            && p[1] >= self.min_m[1]
-            && p[1] <= self.max_m[1]
-    }
-
-    pub fn closest_point(&self, p: [f64; 2]) -> [f64; 2] {
-        [
-            p[0].clamp(self.min_m[0], self.max_m[0]),
-            p[1].clamp(self.min_m[1], self.max_m[1]),
-        ]
-    }
-
-    /// Whether the segment `a → b` meets the box (slab method).
-    pub fn intersects_segment(&self, a: [f64; 2], b: [f64; 2]) -> bool {
-        let mut t0: f64 = 0.0;
-        let mut t1: f64 = 1.0;
-        for k in 0..2 {
-            let d = b[k] - a[k];
-            if d.abs() < 1e-15 {
-                if a[k] < self.min_m[k] || a[k] > self.max_m[k] {
-                    return false;
-                }
-            } else {
-                let (mut ta, mut tb) = ((self.min_m[k] - a[k]) / d, (self.max_m[k] - a[k]) / d);
-                if ta > tb {
-                    std::mem::swap(&mut ta, &mut tb);
-                }
-                t0 = t0.max(ta);
-                t1 = t1.min(tb);
-                if t0 > t1 {
-                    return false;
-                }
-            }
-        }
-        true
-    }
-}
+pub use swarm_core::geometry::Aabb;
 
 /// A fixed obstacle on the table.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -102,44 +39,25 @@ pub struct ArenaLayout {
 }
 
 impl ArenaLayout {
-    /// The layout used by the tests and the shipped scenario.
+    /// The Eurobot table of [`swarm_core::eurobot`] (the layout used by the
+    /// tests and the shipped scenario).
     pub fn eurobot() -> Self {
-        let r = 0.04;
         Self {
-            size_m: [3.0, 2.0],
-            obstacles: vec![
-                Obstacle {
-                    aabb: Aabb::new([1.3, 0.8], [1.7, 1.2]),
-                    occludes_laser: false,
-                },
-                Obstacle {
-                    aabb: Aabb::new([2.45, 0.45], [2.55, 0.55]),
-                    occludes_laser: true,
-                },
-            ],
-            beacons: [
-                Beacon {
-                    position_m: [-0.05, -0.05],
-                    radius_m: r,
-                },
-                Beacon {
-                    position_m: [-0.05, 2.05],
-                    radius_m: r,
-                },
-                Beacon {
-                    position_m: [3.05, 1.0],
-                    radius_m: r,
-                },
-            ],
-            targets_m: vec![
-                [0.75, 1.0],
-                [1.0, 0.4],
-                [1.5, 1.55],
-                [2.2, 0.9],
-                [1.9, 0.35],
-            ],
-            base: Aabb::new([0.0, 1.4], [0.5, 2.0]),
-            opponent_base: Aabb::new([2.5, 1.4], [3.0, 2.0]),
+            size_m: eurobot::SIZE_M,
+            obstacles: eurobot::OBSTACLES
+                .iter()
+                .map(|o| Obstacle {
+                    aabb: o.footprint,
+                    occludes_laser: o.occludes_laser,
+                })
+                .collect(),
+            beacons: eurobot::BEACONS_M.map(|position_m| Beacon {
+                position_m,
+                radius_m: eurobot::BEACON_RADIUS_M,
+            }),
+            targets_m: eurobot::TARGETS_M.to_vec(),
+            base: eurobot::BASE,
+            opponent_base: eurobot::OPPONENT_BASE,
         }
     }
 }
