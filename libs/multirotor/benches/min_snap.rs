@@ -1,15 +1,21 @@
 //! Minimum-snap planner benchmarks: a 10-segment 3-D solve without
 //! inequality constraints (closed form, and Clarabel on the same QP for
-//! reference) and with velocity + thrust constraints (Clarabel).
+//! reference) and with velocity + thrust constraints (Clarabel); plans of
+//! 10, 100 and 200 segments in the shape `swarm plan` builds (times
+//! allocated, speed and acceleration limits as constraints), without and
+//! with the segment-time refinement, and the reference refinement
+//! (`planning::baseline`) on the same 10-segment request.
 //!
 //! `cargo bench -p swarm-multirotor --bench min_snap`
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use std::time::Duration;
+use swarm_multirotor::planning::baseline::reference_plan;
 use swarm_multirotor::planning::{plan, PlanRequest, SolverChoice, ThrustLimit, Waypoint};
 
-/// 11 waypoints on a helix-like loop, 10 segments of 1 s.
-fn ten_segments() -> PlanRequest {
-    let waypoints = (0..=10)
+/// `n + 1` waypoints on a helix-like loop (0.6 rad apart, radius 2 m).
+fn helix(n: usize) -> Vec<Waypoint> {
+    (0..=n)
         .map(|j| {
             let a = j as f64 * 0.6;
             let mut w = Waypoint::new([2.0 * a.cos(), 2.0 * a.sin(), 1.0 + 0.1 * j as f64]);
@@ -18,15 +24,31 @@ fn ten_segments() -> PlanRequest {
             }
             w
         })
-        .collect();
+        .collect()
+}
+
+/// 11 waypoints on the helix, 10 segments of 1 s.
+fn ten_segments() -> PlanRequest {
     PlanRequest {
-        waypoints,
+        waypoints: helix(10),
         segment_times_s: Some(vec![1.0; 10]),
         ..Default::default()
     }
 }
 
-fn bench(c: &mut Criterion) {
+/// `n` segments with times allocated from 2 m/s and 3 m/s², both enforced
+/// as constraints (the request `swarm plan` builds by default).
+fn limited(n: usize, refine: bool) -> PlanRequest {
+    PlanRequest {
+        waypoints: helix(n),
+        v_max_m_s: Some(2.0),
+        a_max_m_s2: Some(3.0),
+        refine_times: refine,
+        ..Default::default()
+    }
+}
+
+fn bench_fixed_times(c: &mut Criterion) {
     let free = ten_segments();
     plan(&free).expect("equality-only plan");
     c.bench_function("min_snap_10seg_equality_closed_form", |b| {
@@ -77,5 +99,64 @@ fn bench(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench);
-criterion_main!(benches);
+fn bench_scaling(c: &mut Criterion) {
+    for n in [10, 100, 200] {
+        let req = limited(n, false);
+        let res = plan(&req).expect("plan");
+        eprintln!(
+            "{n} segments: {} QPs, {} IPM iterations, clarabel solve() {:.3} ms",
+            res.stats.qp_solves,
+            res.stats.iterations,
+            res.stats.clarabel_solve_time_s * 1e3
+        );
+        c.bench_function(&format!("min_snap_{n}seg_limits"), |b| {
+            b.iter(|| plan(black_box(&req)).expect("plan"))
+        });
+    }
+    let mut closed = limited(200, false);
+    closed.segment_times_s = Some(vec![1.0; 200]);
+    closed.v_max_m_s = None;
+    closed.a_max_m_s2 = None;
+    c.bench_function("min_snap_200seg_equality_closed_form", |b| {
+        b.iter(|| plan(black_box(&closed)).expect("plan"))
+    });
+}
+
+fn bench_refine(c: &mut Criterion) {
+    for n in [10, 100] {
+        let req = limited(n, true);
+        let rep = plan(&req).expect("plan").refinement.expect("refined");
+        eprintln!(
+            "refine {n} segments: F {:.6} -> {:.6}, {} iterations, {} evaluations",
+            rep.initial_objective, rep.final_objective, rep.iterations, rep.evaluations
+        );
+        c.bench_function(&format!("refine_{n}seg_minco"), |b| {
+            b.iter(|| plan(black_box(&req)).expect("plan"))
+        });
+    }
+}
+
+fn bench_reference(c: &mut Criterion) {
+    let req = limited(10, true);
+    let rep = reference_plan(&req)
+        .expect("plan")
+        .refinement
+        .expect("refined");
+    eprintln!(
+        "reference refine 10 segments: F {:.6} -> {:.6}, {} iterations, {} evaluations",
+        rep.initial_objective, rep.final_objective, rep.iterations, rep.evaluations
+    );
+    c.bench_function("refine_10seg_reference", |b| {
+        b.iter(|| reference_plan(black_box(&req)).expect("plan"))
+    });
+}
+
+criterion_group!(fixed, bench_fixed_times);
+criterion_group!(scaling, bench_scaling);
+criterion_group!(refine, bench_refine);
+criterion_group! {
+    name = reference;
+    config = Criterion::default().sample_size(10).measurement_time(Duration::from_secs(1));
+    targets = bench_reference
+}
+criterion_main!(fixed, scaling, refine, reference);

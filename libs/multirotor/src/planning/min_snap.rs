@@ -361,7 +361,7 @@ pub(super) fn position_tables(p: &MinSnapProblem, sc: &Scaling) -> [NodeTable; 3
     })
 }
 
-fn yaw_table(p: &MinSnapProblem, sc: &Scaling) -> NodeTable {
+pub(super) fn yaw_table(p: &MinSnapProblem, sc: &Scaling) -> NodeTable {
     let r = YAW_ORDER;
     let n_nodes = p.yaw_rad.len();
     let mut t = vec![None; r * n_nodes];
@@ -427,25 +427,60 @@ pub(crate) fn solve_inner(
     } else {
         NodeQp::new(p, &sc, &th, &pos_od, &pos_tables)?.solve_with_diagnosis(diagnose)?
     };
+    let setup = SolveSetup {
+        p,
+        sc: &sc,
+        th: &th,
+        times_s,
+        t0_s,
+        pos_od: &pos_od,
+        yaw_od: &yaw_od,
+    };
     Ok(assemble(
-        p, &sc, &th, times_s, t0_s, &pos_od, &yaw_od, pos_coeffs, yaw_coeffs, stats,
+        &setup,
+        Solved {
+            pos: pos_coeffs,
+            yaw: yaw_coeffs,
+            stats,
+        },
     ))
 }
 
-/// Physical cost and [`Trajectory`] from scaled coefficients.
-#[allow(clippy::too_many_arguments)]
-fn assemble(
-    p: &MinSnapProblem,
-    sc: &Scaling,
-    th: &[f64],
-    times_s: &[f64],
+/// What one solve is about: the problem, its scaling and its durations.
+struct SolveSetup<'a> {
+    p: &'a MinSnapProblem,
+    sc: &'a Scaling,
+    /// Nondimensional durations `T̂_i = T_i / T_ref`.
+    th: &'a [f64],
+    /// Physical durations, s.
+    times_s: &'a [f64],
+    /// Start time of the trajectory, s.
     t0_s: f64,
-    pos_od: &OrderData,
-    yaw_od: &OrderData,
+    pos_od: &'a OrderData,
+    yaw_od: &'a OrderData,
+}
+
+/// The scaled coefficients a solver produced and its statistics.
+struct Solved {
+    /// Per position axis, every segment's `ĉ`, concatenated.
     pos: Vec<Vec<f64>>,
+    /// The yaw's `ĉ`, concatenated.
     yaw: Vec<f64>,
     stats: SolverStats,
-) -> MinSnapSolution {
+}
+
+/// Physical cost and [`Trajectory`] from scaled coefficients.
+fn assemble(setup: &SolveSetup, solved: Solved) -> MinSnapSolution {
+    let SolveSetup {
+        p,
+        sc,
+        th,
+        times_s,
+        t0_s,
+        pos_od,
+        yaw_od,
+    } = *setup;
+    let Solved { pos, yaw, stats } = solved;
     let n_seg = th.len();
     let seg_cost = |od: &OrderData, c: &[f64], t: f64| {
         let mut acc = 0.0;

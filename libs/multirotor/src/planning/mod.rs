@@ -3,8 +3,11 @@
 //! * [`min_snap`] — minimum-snap piecewise polynomials through waypoints
 //!   (Mellinger & Kumar, ICRA 2011) as a QP solved with Clarabel, with the
 //!   equality-only case in closed form (Richter, Bry & Roy, ISRR 2013).
-//! * [`time_allocation`] — initial segment times and their refinement by
-//!   minimising `J(T) + k_T Σ T_i`.
+//! * [`time_allocation`] — initial segment times and their scaling onto
+//!   the limits; [`minco`] — their refinement by minimising
+//!   `J(T) + k_T Σ T_i` with closed-form gradients in linear time
+//!   (MINCO, Wang, Gao et al., T-RO 2022); [`baseline`] — the
+//!   numerical-gradient refinement it replaced, kept as the reference.
 //! * [`plan`] / [`PlanRequest`] / [`PlanResult`] — the request/response
 //!   API (serde; usable from an agent command or a CLI).
 //! * [`sample_trajectory`] — samples `(t, p, v, a, thrust)` for plotting.
@@ -15,10 +18,13 @@
 //!
 //! Everything here is pure: no I/O, no clocks, no Zenoh.
 
+pub mod baseline;
 mod basis;
 pub mod error;
 pub mod fly;
+pub mod limit_penalty;
 pub mod min_snap;
+pub mod minco;
 mod node_qp;
 pub mod request;
 pub mod roll_pass;

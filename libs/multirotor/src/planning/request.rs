@@ -19,14 +19,17 @@
 //! p_m = [2.0, 0.0, 1.0]
 //! ```
 
+use super::baseline::reference_refinement;
 use super::error::{ConstraintFamily, PlanError};
+use super::limit_penalty::LimitPenalty;
 use super::min_snap::{
     self, BoundaryConditions, BoxBounds, Constraints, Cost, LimitNorm, MinSnapProblem, SolveMethod,
     SolverChoice, SolverStats, ThrustLimit,
 };
+use super::minco::{minimise, TimeObjective};
 use super::time_allocation::{
-    initial_times, norm_of, refine_times, required_time_scale, specific_thrust, within_limits,
-    DynamicLimits, RefineOptions, RefineReport,
+    initial_times, norm_of, required_time_scale, specific_thrust, within_limits, DynamicLimits,
+    RefineOptions, RefineReport,
 };
 use crate::finite3;
 use serde::{Deserialize, Serialize};
@@ -402,9 +405,54 @@ fn accumulate(total: &mut SolverStats, s: &SolverStats) {
     total.cone_rows = s.cone_rows;
 }
 
+/// Which segment-time refinement [`plan_with`] runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Refinement {
+    /// [`super::minco`]: closed-form gradients, L-BFGS, `O(M)` per step.
+    Minco,
+    /// [`super::baseline`]: numerical gradients of the QP cost (reference only).
+    Reference,
+}
+
 /// Plan a minimum-snap trajectory (see [`super::min_snap`] for the problem
 /// and [`super::time_allocation`] for the segment times).
 pub fn plan(req: &PlanRequest) -> Result<PlanResult, PlanError> {
+    plan_with(req, Refinement::Minco)
+}
+
+/// What the refinement step needs of a validated request.
+struct Setup<'a> {
+    req: &'a PlanRequest,
+    problem: &'a MinSnapProblem,
+    limits: DynamicLimits,
+    /// `limit_mode == Constraints`.
+    enforce: bool,
+}
+
+impl Setup<'_> {
+    /// In time-scaling mode, whether `traj` meets the sampled limits.
+    fn time_scaling_ok(&self, traj: &Trajectory) -> bool {
+        self.enforce || within_limits(traj, &self.limits, self.req.samples_per_segment, 1e-6)
+    }
+
+    /// `J + k_T Σ T` of a solution at `times`.
+    fn objective(&self, sol: &min_snap::MinSnapSolution, times: &[f64]) -> f64 {
+        sol.cost.total + self.req.refine.k_t * times.iter().sum::<f64>()
+    }
+
+    fn has_limits(&self) -> bool {
+        self.limits.v_max_m_s.is_some()
+            || self.limits.a_max_m_s2.is_some()
+            || self.limits.thrust.is_some()
+    }
+}
+
+/// The refined times, the report and (for [`Refinement::Minco`]) the
+/// solution at those times.
+type Refined = (Vec<f64>, RefineReport, Option<min_snap::MinSnapSolution>);
+
+/// [`plan`] with the refinement `method`.
+pub(super) fn plan_with(req: &PlanRequest, method: Refinement) -> Result<PlanResult, PlanError> {
     validate(req)?;
     let limits = req.dynamic_limits();
     let enforce = req.limit_mode == LimitMode::Constraints;
@@ -426,6 +474,12 @@ pub fn plan(req: &PlanRequest) -> Result<PlanResult, PlanError> {
         yaw_weight: req.yaw_weight,
         solver: req.solver,
     };
+    let setup = Setup {
+        req,
+        problem: &problem,
+        limits,
+        enforce,
+    };
     let mut stats = SolverStats {
         method: SolveMethod::ClosedForm,
         qp_solves: 0,
@@ -436,7 +490,6 @@ pub fn plan(req: &PlanRequest) -> Result<PlanResult, PlanError> {
         cone_rows: 0,
     };
     let t_min = req.refine.t_min_s;
-    let k_samples = req.samples_per_segment;
 
     // ---- segment times
     let mut times = match &req.segment_times_s {
@@ -448,54 +501,32 @@ pub fn plan(req: &PlanRequest) -> Result<PlanResult, PlanError> {
             t_min,
         ),
     };
-    let has_limits =
-        limits.v_max_m_s.is_some() || limits.a_max_m_s2.is_some() || limits.thrust.is_some();
-    if has_limits && (req.segment_times_s.is_none() || !enforce) {
-        // Uniform scaling of the unconstrained solution onto the limits.
-        let free_problem = MinSnapProblem {
-            constraints: Constraints::default(),
-            solver: SolverChoice::Auto,
-            ..problem.clone()
-        };
-        for _ in 0..8 {
-            let sol = min_snap::solve(&free_problem, &times, req.t0_s)?;
-            accumulate(&mut stats, &sol.stats);
-            let alpha = required_time_scale(&sol.trajectory, &limits, k_samples);
-            if (0.999..=1.0).contains(&alpha) {
-                break;
-            }
-            // a tiny margin so the (exactly saturated) samples stay feasible
-            let alpha = alpha * 1.000_001;
-            times.iter_mut().for_each(|t| *t = (*t * alpha).max(t_min));
-        }
+    if setup.has_limits() && (req.segment_times_s.is_none() || !enforce) {
+        scale_onto_limits(&setup, &mut times, &mut stats)?;
     }
-    let time_scaling_ok =
-        |traj: &Trajectory| enforce || within_limits(traj, &limits, k_samples, 1e-6);
 
     // ---- refinement
     let mut refinement = None;
+    let mut refined_solution = None;
     if req.refine_times {
-        // solve once at the initial times so an infeasible start is
-        // reported with its constraint named
-        let first = min_snap::solve(&problem, &times, req.t0_s)?;
-        accumulate(&mut stats, &first.stats);
-        let k_t = req.refine.k_t;
-        let mut solves = Vec::new();
-        let (t_new, report) = refine_times(&times, &req.refine, |t| {
-            let sol = min_snap::solve_inner(&problem, t, req.t0_s, false).ok()?;
-            solves.push(sol.stats);
-            time_scaling_ok(&sol.trajectory).then(|| sol.cost.total + k_t * t.iter().sum::<f64>())
-        })?;
-        for s in &solves {
-            accumulate(&mut stats, s);
-        }
+        let (t_new, report, sol) = match method {
+            Refinement::Minco => refine_minco(&setup, &times, &mut stats)?,
+            Refinement::Reference => refine_reference(&setup, &times, &mut stats)?,
+        };
         times = t_new;
         refinement = Some(report);
+        refined_solution = sol;
     }
 
-    let sol = min_snap::solve(&problem, &times, req.t0_s)?;
-    accumulate(&mut stats, &sol.stats);
-    if !time_scaling_ok(&sol.trajectory) {
+    let sol = match refined_solution {
+        Some(sol) => sol,
+        None => {
+            let sol = min_snap::solve(&problem, &times, req.t0_s)?;
+            accumulate(&mut stats, &sol.stats);
+            sol
+        }
+    };
+    if !setup.time_scaling_ok(&sol.trajectory) {
         return Err(PlanError::Solver(
             "time scaling could not meet the dynamic limits at the samples".into(),
         ));
@@ -507,4 +538,196 @@ pub fn plan(req: &PlanRequest) -> Result<PlanResult, PlanError> {
         refinement,
         stats,
     })
+}
+
+/// Uniform scaling of the unconstrained solution onto the limits
+/// ([`super::time_allocation`], step 2).
+fn scale_onto_limits(
+    setup: &Setup,
+    times: &mut [f64],
+    stats: &mut SolverStats,
+) -> Result<(), PlanError> {
+    let free_problem = MinSnapProblem {
+        constraints: Constraints::default(),
+        solver: SolverChoice::Auto,
+        ..setup.problem.clone()
+    };
+    let t_min = setup.req.refine.t_min_s;
+    for _ in 0..8 {
+        let sol = min_snap::solve(&free_problem, times, setup.req.t0_s)?;
+        accumulate(stats, &sol.stats);
+        let alpha = required_time_scale(
+            &sol.trajectory,
+            &setup.limits,
+            setup.req.samples_per_segment,
+        );
+        if (0.999..=1.0).contains(&alpha) {
+            break;
+        }
+        // a tiny margin so the (exactly saturated) samples stay feasible
+        let alpha = alpha * 1.000_001;
+        times.iter_mut().for_each(|t| *t = (*t * alpha).max(t_min));
+    }
+    Ok(())
+}
+
+/// The best times found so far by [`refine_minco`], by the constrained `F`.
+struct Candidates<'a> {
+    setup: &'a Setup<'a>,
+    best: (Vec<f64>, f64, min_snap::MinSnapSolution),
+    /// Evaluations of `F` (banded solves and QPs).
+    evaluations: usize,
+}
+
+impl Candidates<'_> {
+    /// Solve the QP at `cand`; keep it when it respects the limits and
+    /// lowers `F`. Returns its `F` (`None`: infeasible).
+    fn consider(&mut self, cand: Vec<f64>, stats: &mut SolverStats) -> Option<f64> {
+        self.evaluations += 1;
+        let (req, problem) = (self.setup.req, self.setup.problem);
+        let sol = min_snap::solve_inner(problem, &cand, req.t0_s, false).ok()?;
+        accumulate(stats, &sol.stats);
+        if !self.setup.time_scaling_ok(&sol.trajectory) {
+            return None;
+        }
+        let f = self.setup.objective(&sol, &cand);
+        if f < self.best.1 {
+            self.best = (cand, f, sol);
+        }
+        Some(f)
+    }
+}
+
+/// Golden-section steps of the uniform-scale search in [`refine_minco`].
+const GOLDEN_STEPS: usize = 8;
+
+/// The refinement of [`super::minco`]: the optimum `T*` of `J + k_T Σ T`
+/// without inequality constraints, then the constrained QP at `T*`. When
+/// the constraints are active there (the QP's `F` exceeds the unconstrained
+/// one) or the QP is infeasible, more candidates: the times scaled from
+/// `T*` onto the limits (time scaling, step 2 of
+/// [`super::time_allocation`]); the optimum of `F` plus the penalty of
+/// [`super::limit_penalty`] (weights `10²` and `10⁴` times `F(T*)`), scaled
+/// onto the limits; and, in constraint mode, where the QP reshapes the
+/// trajectory against binding limits, a golden-section search over a
+/// uniform scale of the best times in `[½, 1]`. The candidate with the lowest
+/// constrained `F` that respects every limit wins; the initial times are
+/// a candidate, so the refinement never raises `F`.
+fn refine_minco(
+    setup: &Setup,
+    times: &[f64],
+    stats: &mut SolverStats,
+) -> Result<Refined, PlanError> {
+    let (req, problem) = (setup.req, setup.problem);
+    let first = solve_first(setup, times, stats)?;
+    if !setup.time_scaling_ok(&first.trajectory) {
+        return Err(invalid(
+            "time refinement: the initial segment times are infeasible",
+        ));
+    }
+    let f0 = setup.objective(&first, times);
+    let obj = TimeObjective::new(problem, times, req.refine.k_t);
+    let out = minimise(&obj, times, &req.refine)?;
+    let mut cands = Candidates {
+        setup,
+        best: (times.to_vec(), f0, first),
+        evaluations: out.evaluations + 1,
+    };
+    let f_star = cands.consider(out.times_s.clone(), stats);
+    let active = f_star.is_none_or(|f| f > out.objective * (1.0 + 1e-7));
+    let (mut iterations, mut penalised_evaluations) = (out.iterations, 0);
+    if active && setup.has_limits() {
+        let mut scaled = out.times_s.clone();
+        scale_onto_limits(setup, &mut scaled, stats)?;
+        // the penalised objective from the (feasible) scaled times, with a
+        // growing weight, then onto the limits again
+        let mut t_pen = scaled.clone();
+        for rho in [1e2, 1e4] {
+            let pen = LimitPenalty {
+                limits: setup.limits,
+                samples_per_segment: req.samples_per_segment,
+                weight: rho * out.objective.abs(),
+            };
+            let obj = TimeObjective::new(problem, times, req.refine.k_t).with_penalty(Some(pen));
+            let o = minimise(&obj, &t_pen, &req.refine)?;
+            iterations += o.iterations;
+            penalised_evaluations += o.evaluations;
+            t_pen = o.times_s;
+        }
+        scale_onto_limits(setup, &mut t_pen, stats)?;
+        cands.consider(scaled, stats);
+        cands.consider(t_pen, stats);
+        if setup.enforce {
+            // the QP can reshape the trajectory where the limits bind: a
+            // golden-section search of F(s T) over the uniform scale
+            // s ∈ [½, 1] of the best times so far (infeasible: F = ∞)
+            let base = cands.best.0.clone();
+            let at = |s: f64| {
+                base.iter()
+                    .map(|t| (t * s).max(req.refine.t_min_s))
+                    .collect()
+            };
+            let phi = 0.5 * (5f64.sqrt() - 1.0);
+            let (mut lo, mut hi) = (0.5f64, 1.0f64);
+            let mut x1 = hi - phi * (hi - lo);
+            let mut x2 = lo + phi * (hi - lo);
+            let mut f1 = cands.consider(at(x1), stats).unwrap_or(f64::INFINITY);
+            let mut f2 = cands.consider(at(x2), stats).unwrap_or(f64::INFINITY);
+            for _ in 0..GOLDEN_STEPS {
+                if f1 < f2 {
+                    (hi, x2, f2) = (x2, x1, f1);
+                    x1 = hi - phi * (hi - lo);
+                    f1 = cands.consider(at(x1), stats).unwrap_or(f64::INFINITY);
+                } else {
+                    (lo, x1, f1) = (x1, x2, f2);
+                    x2 = lo + phi * (hi - lo);
+                    f2 = cands.consider(at(x2), stats).unwrap_or(f64::INFINITY);
+                }
+            }
+        }
+    }
+    let (t_best, f_best, sol) = cands.best;
+    let report = RefineReport {
+        initial_objective: f0,
+        final_objective: f_best,
+        initial_times_s: times.to_vec(),
+        iterations,
+        evaluations: cands.evaluations + penalised_evaluations,
+    };
+    Ok((t_best, report, Some(sol)))
+}
+
+/// Solve once at the initial times of a refinement, so that an infeasible
+/// start is reported with its constraint named.
+fn solve_first(
+    setup: &Setup,
+    times: &[f64],
+    stats: &mut SolverStats,
+) -> Result<min_snap::MinSnapSolution, PlanError> {
+    let first = min_snap::solve(setup.problem, times, setup.req.t0_s)?;
+    accumulate(stats, &first.stats);
+    Ok(first)
+}
+
+/// The refinement of [`super::baseline`] (numerical gradients of the QP).
+fn refine_reference(
+    setup: &Setup,
+    times: &[f64],
+    stats: &mut SolverStats,
+) -> Result<Refined, PlanError> {
+    let (req, problem) = (setup.req, setup.problem);
+    solve_first(setup, times, stats)?;
+    let k_t = req.refine.k_t;
+    let mut solves = Vec::new();
+    let (t_new, report) = reference_refinement(times, &req.refine, |t| {
+        let sol = min_snap::solve_inner(problem, t, req.t0_s, false).ok()?;
+        solves.push(sol.stats);
+        setup
+            .time_scaling_ok(&sol.trajectory)
+            .then(|| sol.cost.total + k_t * t.iter().sum::<f64>())
+    })?;
+    for s in &solves {
+        accumulate(stats, s);
+    }
+    Ok((t_new, report, None))
 }
