@@ -17,7 +17,7 @@ use anyhow::{anyhow, bail, Context, Result};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use swarm_core::scenario::{Scenario, VehicleEntry};
 use swarm_core::vehicle::{default_vehicle_dir, VehicleSpec};
 use swarm_net::NetArgs;
@@ -110,6 +110,10 @@ struct Tick {
     formation_span: Option<(f64, f64)>,
     /// Tick and time of the last sensor frame accepted.
     last_frame: Option<(u64, f64)>,
+    /// Wall time of the last tick, from its sensor frame's arrival in the
+    /// callback to its actuator publication returning, µs (sent with the
+    /// next answer as `last_tick_compute_us`).
+    last_compute_us: Option<f64>,
 }
 
 impl Tick {
@@ -123,6 +127,7 @@ impl Tick {
             cell: None,
             formation_span: None,
             last_frame: None,
+            last_compute_us: None,
         }
     }
 }
@@ -273,6 +278,7 @@ struct SensorPath {
 
 impl SensorPath {
     fn on_sample(&self, s: &Sample) {
+        let received = Instant::now();
         let Ok(mut g) = self.tick.lock() else { return };
         let Some(frame) = self.accept(&mut g, s) else {
             return;
@@ -290,7 +296,7 @@ impl SensorPath {
             }
         }
         let out = g.onboard.step(&frame);
-        self.publish(&mut g, &frame, out);
+        self.publish(&mut g, &frame, out, received);
     }
 
     /// The frame in `s` if it is small enough, decodes, is for this robot,
@@ -324,7 +330,9 @@ impl SensorPath {
         Some(frame)
     }
 
-    fn publish(&self, g: &mut Tick, frame: &SensorFrame, out: TickOutput) {
+    /// Publish the tick's messages; the tick's compute time runs from
+    /// `received` (the frame's arrival) to the actuators' publication.
+    fn publish(&self, g: &mut Tick, frame: &SensorFrame, out: TickOutput, received: Instant) {
         // the anonymous formation message, on the own cell's key, before
         // the actuators (same express path: neighbours get it before the
         // plant can start the next tick)
@@ -352,10 +360,12 @@ impl SensorPath {
             tick: frame.tick,
             command: out.command,
             telemetry: out.telemetry,
+            last_tick_compute_us: g.last_compute_us,
         });
         let sent = encode(&msg)
             .map_err(|e| e.to_string())
             .and_then(|b| self.actuators.put(b).wait().map_err(|e| e.to_string()));
+        g.last_compute_us = Some(received.elapsed().as_secs_f64() * 1e6);
         if let Err(e) = sent {
             let _ = self
                 .tx

@@ -77,4 +77,11 @@ pub struct Actuators {
     pub tick: u64,
     pub command: ActuatorCommand,
     pub telemetry: Telemetry,
+    /// Wall time the agent spent on its previous tick, µs: from receiving
+    /// that tick's sensor frame to its actuator publication returning (the
+    /// summary's `tick_compute_p99_us` / `tick_compute_max_us`). Carried
+    /// one tick late because a message cannot time its own publication;
+    /// absent on the first answer.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub last_tick_compute_us: Option<f64>,
 }

@@ -73,6 +73,12 @@ pub enum EventKind {
     AgentLeft {
         id: u32,
     },
+    /// A robot was lost without the scenario asking for it: its agent left
+    /// or stopped answering. Its vehicle stays in the world, holding its
+    /// last command for a bounded time, then with its motors off.
+    AgentLost {
+        id: u32,
+    },
 }
 
 /// Request on `swarm/{ns}/plant/control`.
@@ -138,6 +144,15 @@ pub struct PlantReport {
     /// Sum of the ground robots' scores; `None` when the run has none.
     #[serde(default)]
     pub score: Option<u32>,
+    /// Wall time an agent spent from receiving a sensor frame to publishing
+    /// its command, µs, over all agents and ticks (exact order statistics
+    /// of every sample the agents reported); `None` without samples.
+    #[serde(default)]
+    pub tick_compute_us: Option<Percentiles>,
+    /// Robots lost without the scenario asking for it (their agent left or
+    /// stopped answering), ascending ids; `[]` when none.
+    #[serde(default)]
+    pub lost_agents: Vec<u32>,
 }
 
 /// Percentiles of a sample.

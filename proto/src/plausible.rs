@@ -38,6 +38,8 @@ pub const MAX_STATE_BYTES: usize = 64 * 1024;
 pub const MAX_NAME_CHARS: usize = 32;
 /// A unit quaternion's norm must be within this of 1.
 pub const QUAT_NORM_TOL: f64 = 1.0e-3;
+/// Largest wall time of one agent tick accepted, µs (one hour).
+pub const MAX_TICK_COMPUTE_US: f64 = 3.6e9;
 
 /// A refusal: its class and a reason naming the field and value.
 #[derive(Debug, Clone, PartialEq)]
@@ -213,6 +215,15 @@ pub fn telemetry(t: &Telemetry) -> Checked {
         bounded("telemetry.p_ref", r, MAX_POSITION_M)?;
     }
     name("telemetry.mode", &t.mode)
+}
+
+/// The agent's reported wall time of its previous tick
+/// (`Actuators::last_tick_compute_us`), µs, when present.
+pub fn tick_compute(last_tick_compute_us: Option<f64>) -> Checked {
+    match last_tick_compute_us {
+        Some(us) => within("last_tick_compute_us", us, 0.0, MAX_TICK_COMPUTE_US),
+        None => Ok(()),
+    }
 }
 
 /// What the plant does with an actuator command against the vehicle's

@@ -57,6 +57,7 @@ fn actuators() -> AgentToPlant {
             mode: "track".into(),
             commands_dropped: 2,
         },
+        last_tick_compute_us: Some(41.5),
     })
 }
 
@@ -193,6 +194,14 @@ fn report() -> PlantReport {
             count: 2000,
         }),
         score: None,
+        tick_compute_us: Some(Percentiles {
+            p50: 30.0,
+            p90: 45.0,
+            p99: 80.0,
+            max: 400.0,
+            count: 2000,
+        }),
+        lost_agents: vec![2],
     }
 }
 
@@ -223,6 +232,7 @@ fn wheels() -> AgentToPlant {
             mode: "collect".into(),
             commands_dropped: 0,
         },
+        last_tick_compute_us: None,
     })
 }
 

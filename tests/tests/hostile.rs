@@ -220,6 +220,7 @@ fn absurd_actuators(id: u32) -> Vec<Vec<u8>> {
                 speeds_rad_s: speeds,
             },
             telemetry: tel,
+            last_tick_compute_us: None,
         }))
     };
     let mut bad_tel = telemetry();
@@ -239,6 +240,7 @@ fn absurd_actuators(id: u32) -> Vec<Vec<u8>> {
                 speeds_rad_s: [1000.0; 4],
             },
             telemetry: telemetry(),
+            last_tick_compute_us: None,
         })),
     ]
 }

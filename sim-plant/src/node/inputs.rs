@@ -6,7 +6,7 @@ use super::endpoints::Input;
 use super::{reply, Node};
 use swarm_proto::agent_to_plant::AgentToPlant;
 use swarm_proto::plant::PlantRequest;
-use swarm_proto::plausible::MAX_ACTUATOR_BYTES;
+use swarm_proto::plausible::{self, MAX_ACTUATOR_BYTES};
 use swarm_proto::{encode, RejectClass};
 
 impl Node {
@@ -23,12 +23,25 @@ impl Node {
             Input::Actuators(key, bytes) => self.on_message(&key, &bytes).await,
             Input::Alive(id, up) => {
                 if !up && self.barrier.leave(id).is_some() {
-                    tracing::info!(id, tick = self.plant.current_tick(), "agent left");
-                    let e = self.plant.leave(id);
-                    self.publish_event(&e).await;
+                    self.on_departure(id).await;
                 }
             }
             Input::Control(q) => self.on_control(q).await,
+        }
+    }
+
+    /// Agent `id` left the barrier: as a `kill_agents` step asked (its
+    /// vehicle leaves the world), or lost (its vehicle stays, see
+    /// [`crate::plant::Plant::lose`]).
+    async fn on_departure(&mut self, id: u32) {
+        let tick = self.plant.current_tick();
+        if self.asked.asked(id, self.plant.time()) {
+            tracing::info!(id, tick, "agent left");
+            let e = self.plant.leave(id);
+            self.publish_event(&e).await;
+        } else if let Some(e) = self.plant.lose(id, true) {
+            tracing::error!(id, tick, "robot lost: its agent left unasked");
+            self.publish_event(&e).await;
         }
     }
 
@@ -60,9 +73,16 @@ impl Node {
                 }
             }
             AgentToPlant::Actuators(mut a) => {
-                if let Err(r) = self.plant.admit(&mut a) {
+                let admitted = plausible::tick_compute(a.last_tick_compute_us)
+                    .and_then(|()| self.plant.admit(&mut a));
+                if let Err(r) = admitted {
                     self.stats.reject(key, r.class, &r.reason);
-                } else if self
+                    return;
+                }
+                // late answers too: a stalled tick is reported by the
+                // answer after it, which may itself be late
+                self.compute_us.extend(a.last_tick_compute_us);
+                if self
                     .barrier
                     .answer(a.id, a.tick, self.plant.current_tick(), a.command)
                 {

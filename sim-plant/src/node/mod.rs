@@ -15,13 +15,21 @@
 //! member gets the same deadline (`sim.tick_timeout_ms`) at any pace, so the
 //! pace never changes what is simulated: a slow agent makes a paced run fall
 //! behind the wall clock (its `realtime_factor` shows it), never miss ticks.
+//!
+//! A robot lost without the scenario asking for it (its agent's liveliness
+//! went away outside a `kill_agents` step, or it missed
+//! [`Barrier::drop_after`] consecutive deadlines) no longer holds up the
+//! barrier and stays in the world ([`Plant::lose`]); the healthy agents'
+//! lockstep goes on, and the report lists it in `lost_agents`.
 
+mod departures;
 mod endpoints;
 mod inputs;
 
 use crate::lockstep::Barrier;
 use crate::plant::{load_vehicle_specs, Plant, PlantOptions, TickInput, TickOut};
 use anyhow::{anyhow, bail, Result};
+use departures::AskedDepartures;
 use endpoints::{Endpoints, Input, OutFiles};
 use std::collections::{BTreeMap, HashMap};
 use std::io::Write;
@@ -86,6 +94,10 @@ struct Node {
     /// Sensor frame sent → actuators received, per answered tick, µs.
     sent_at: HashMap<u32, Instant>,
     latencies_us: Vec<f64>,
+    /// Every agent tick's compute time the agents reported, wall µs.
+    compute_us: Vec<f64>,
+    /// The departures the scenario's `kill_agents` steps ask for.
+    asked: AskedDepartures,
     stop_requested: bool,
     pending_stop: Vec<zenoh::query::Query>,
     /// Wall time the node came up (mid-run reports count from it).
@@ -122,6 +134,8 @@ pub async fn run(args: RunArgs) -> Result<PlantReport> {
         stats: DecodeStats::default(),
         sent_at: HashMap::new(),
         latencies_us: Vec::new(),
+        compute_us: Vec::new(),
+        asked: AskedDepartures::of(&scenario),
         stop_requested: false,
         pending_stop: Vec::new(),
         started: Instant::now(),
@@ -220,19 +234,32 @@ impl Node {
         Ok(())
     }
 
-    /// Close the barrier and run the plant's tick on what it holds.
+    /// Close the barrier and run the plant's tick on what it holds; a
+    /// member that stopped answering (suspended by the barrier) is lost.
     fn close_tick(&mut self) -> TickOut {
         let tick = self.plant.current_tick();
         let missed = self.barrier.close(tick);
         if !missed.is_empty() {
             tracing::debug!(tick, ?missed, "deadline missed");
         }
+        let mut lost_events = Vec::new();
+        for &id in &missed {
+            if self.barrier.member(id).is_some_and(|m| m.suspended) {
+                if let Some(e) = self.plant.lose(id, false) {
+                    tracing::error!(id, tick, "robot lost: its agent stopped answering");
+                    lost_events.push(e);
+                }
+            }
+        }
         let input = TickInput {
             commands: self.barrier.commands().map(|(id, c)| (id, *c)).collect(),
             telemetry: std::mem::take(&mut self.answers),
             missed,
         };
-        self.plant.tick(&input)
+        let mut out = self.plant.tick(&input);
+        lost_events.append(&mut out.events);
+        out.events = lost_events;
+        out
     }
 
     /// Write the tick's telemetry rows, publish and log its events.
@@ -267,6 +294,7 @@ impl Node {
         r.wall_time_s = run_wall_start.elapsed().as_secs_f64();
         r.malformed = self.stats.total();
         r.latency_us = percentiles(&mut self.latencies_us);
+        r.tick_compute_us = percentiles(&mut self.compute_us);
         r.rejected = self.stats.by_class();
         r.clamped_commands = self.plant.clamped_commands();
         swarm_proto::codec::log_rejections(&self.stats);

@@ -23,6 +23,13 @@
 //! Membership is the caller's: it says who is in ([`Plant::join`],
 //! [`Plant::leave`]) and passes the members with every call; vehicles in
 //! the world whose agent has not joined are simulated all the same.
+//!
+//! A robot whose commands stop is simulated as a real one whose flight
+//! computer died: its motors hold the last command for
+//! [`COMMAND_HOLD_S`], then stop (it falls; its touchdown counts as the
+//! contact model says). The caller says which robots are lost
+//! ([`Plant::lose`]: left or stopped answering without the scenario
+//! asking); they stay in the world and in the telemetry (mode `lost`).
 
 mod fleet;
 mod row;
@@ -39,7 +46,7 @@ use crate::sensors::{SensorError, SensorSuite};
 use crate::world::{initial_state, Event as WorldEvent, World, WorldError};
 use fleet::{AirFleet, Flyer, Worlds};
 use nalgebra::Vector3;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 use swarm_core::diff_drive::DiffDriveParams;
 use swarm_core::scenario::{EstimatorKind, Scenario, VehicleEntry};
@@ -49,6 +56,11 @@ use swarm_proto::plant::{AgentReport, EventKind, PlantEvent, PlantReport};
 use swarm_proto::plant_to_agent::SensorFrame;
 use swarm_proto::plausible::{self, ActuatorLimits, Refusal};
 use swarm_proto::{RejectClass, SCHEMA_VERSION};
+
+/// How long a vehicle's motors hold its last command once its agent's
+/// commands stop, s of simulation time; after it they stop (rotors at zero
+/// speed, wheel voltages zero).
+pub const COMMAND_HOLD_S: f64 = 0.5;
 
 /// Settings of the loop that are not in the scenario.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -250,6 +262,12 @@ pub struct Plant {
     t: f64,
     next_telemetry_t: f64,
     started: bool,
+    /// Simulation time of each vehicle's last answered command, s.
+    last_answer_t: BTreeMap<u32, f64>,
+    /// Robots lost without the scenario asking for it.
+    lost: BTreeSet<u32>,
+    /// Lost robots whose agent is gone (no frames are sent to them).
+    departed: BTreeSet<u32>,
 }
 
 impl Plant {
@@ -290,6 +308,9 @@ impl Plant {
             t: 0.0,
             next_telemetry_t: 0.0,
             started: false,
+            last_answer_t: BTreeMap::new(),
+            lost: BTreeSet::new(),
+            departed: BTreeSet::new(),
         };
         for (entry, spec) in scenario.vehicles.iter().zip(specs) {
             match spec {
@@ -460,16 +481,36 @@ impl Plant {
     /// Agent `id` joined (admitted by [`Plant::admit_join`]): a multirotor
     /// with no body in the world enters it at its scenario start, at rest.
     pub fn join(&mut self, id: u32) -> Joined {
+        self.departed.remove(&id);
         Joined {
             entered: self.worlds.air.enter(id),
             event: self.event(EventKind::AgentJoined { id }),
         }
     }
 
-    /// Agent `id` left: its vehicle leaves the world.
+    /// Agent `id` left as the scenario asked: its vehicle leaves the world.
     pub fn leave(&mut self, id: u32) -> PlantEvent {
         self.worlds.remove(id);
+        self.last_answer_t.remove(&id);
         self.event(EventKind::AgentLeft { id })
+    }
+
+    /// Robot `id` is lost without the scenario asking for it (`gone`: its
+    /// agent left; else it stopped answering): its vehicle stays in the
+    /// world, holding its last command for [`COMMAND_HOLD_S`] after its
+    /// last answer, then with its motors off. The event the first time.
+    pub fn lose(&mut self, id: u32, gone: bool) -> Option<PlantEvent> {
+        if gone {
+            self.departed.insert(id);
+        }
+        self.lost
+            .insert(id)
+            .then(|| self.event(EventKind::AgentLost { id }))
+    }
+
+    /// The robots lost so far, ascending.
+    pub fn lost(&self) -> impl Iterator<Item = u32> + '_ {
+        self.lost.iter().copied()
     }
 
     /// Check an agent's actuators against its vehicle: the telemetry's
@@ -529,21 +570,52 @@ impl Plant {
         for (&id, cmd) in &input.commands {
             self.worlds.fleet_mut(id).hold(id, cmd);
         }
+        self.stop_silent_motors(input);
         let events = self.physics();
         self.tick += 1;
         self.t = self.tick as f64 * self.dt_ctrl;
         TickOut { rows, events }
     }
 
-    /// Score the tick's members (truth at `t` against their telemetry) and
-    /// return their telemetry rows when a row is due.
+    /// Note the tick's answers; stop the motors of every vehicle whose
+    /// last answer is [`COMMAND_HOLD_S`] old (and drop the sensor frames of
+    /// departed lost robots, which nobody reads).
+    fn stop_silent_motors(&mut self, input: &TickInput) {
+        for &id in input.telemetry.keys() {
+            self.last_answer_t.insert(id, self.t);
+        }
+        let silent: Vec<u32> = self
+            .last_answer_t
+            .iter()
+            .filter(|(_, t)| self.t - **t >= COMMAND_HOLD_S - 1e-9)
+            .map(|(&id, _)| id)
+            .collect();
+        for id in silent {
+            let idle = self.worlds.fleet(id).idle_command();
+            self.worlds.fleet_mut(id).hold(id, &idle);
+        }
+        let (tick, t, dt) = (self.tick, self.t, self.dt_ctrl);
+        for &id in &self.departed {
+            let _ = self.worlds.fleet_mut(id).frame(id, tick, t, dt);
+        }
+    }
+
+    /// Score the tick's members and departed lost robots (truth at `t`
+    /// against their telemetry) and return their telemetry rows when a row
+    /// is due.
     fn score(&mut self, input: &TickInput) -> Vec<TelemetryRow> {
         let write_row = self.t >= self.next_telemetry_t - 1e-9;
         if write_row {
             self.next_telemetry_t = self.t + self.options.telemetry_period_s;
         }
         let mut rows = Vec::new();
-        for &id in input.commands.keys() {
+        let ids: BTreeSet<u32> = input
+            .commands
+            .keys()
+            .chain(self.departed.iter())
+            .copied()
+            .collect();
+        for id in ids {
             let Some(o) = self.worlds.fleet(id).observe(id) else {
                 continue;
             };
@@ -552,7 +624,11 @@ impl Plant {
             let rf = tel
                 .and_then(|a| a.p_ref.map(Vector3::from))
                 .filter(|_| o.scores_reference);
-            let mode = tel.map(|a| a.mode.as_str()).unwrap_or("missed");
+            let mode = match tel {
+                Some(a) => a.mode.as_str(),
+                None if self.lost.contains(&id) => "lost",
+                None => "missed",
+            };
             self.scorer
                 .record(id, &o.p, est.as_ref(), rf.as_ref(), mode);
             if let (true, Some(a)) = (o.scores_reference, tel) {
@@ -648,6 +724,8 @@ impl Plant {
             finished,
             latency_us: None,
             score: ground.total_score(),
+            tick_compute_us: None,
+            lost_agents: self.lost.iter().copied().collect(),
         }
     }
 }

@@ -188,6 +188,7 @@ fn admission_late_entry_and_missed_ticks() {
         tick: 0,
         command: rotors([1.2 * max; 4]),
         telemetry: telemetry([1.0, 0.0, 0.0], None, "hover"),
+        last_tick_compute_us: None,
     };
     p.admit(&mut a).unwrap();
     let max = p
@@ -303,4 +304,55 @@ p = [0.5, 0.5, 0.0]
         report.track_rmse_m.is_none(),
         "ground robots are not scored on a reference"
     );
+}
+
+/// A lost robot (its agent left unasked) stays in the world and in the
+/// telemetry (mode `lost`): its motors hold the last command, here the
+/// hover speed, for [`COMMAND_HOLD_S`] after its last answer, then stop,
+/// and it falls freely (`z = z0 − g t²/2` from that moment).
+#[test]
+fn a_lost_robot_holds_its_last_command_for_the_hold_time_then_falls() {
+    let z0 = 5.0;
+    let mut p = plant("lost", 1.5, &crazyflie_at(3, [0.0, 0.0, z0], true));
+    let hover = p
+        .world()
+        .body(3)
+        .unwrap()
+        .model
+        .params()
+        .hover_rotor_speed();
+    p.join(3).entered.unwrap();
+    let mut t_last = 0.0;
+    while p.time() < 0.2 - 1e-9 {
+        p.frames([3]);
+        t_last = p.time();
+        let tel = telemetry([0.0, 0.0, z0], None, "hover");
+        p.tick(&TickInput::answered([(3, rotors([hover; 4]), tel)]));
+    }
+    let e = p.lose(3, true).expect("an event the first time");
+    assert_eq!(e.event, EventKind::AgentLost { id: 3 });
+    assert!(p.lose(3, true).is_none(), "lost once");
+    let t_stop = t_last + COMMAND_HOLD_S;
+    let mut rows = Vec::new();
+    while !p.done() {
+        let z = p.observe(3).unwrap().p.z;
+        if p.time() <= t_stop + 1e-9 {
+            assert!(
+                (z - z0).abs() < 1e-9,
+                "holds hover at t {}: z {z}",
+                p.time()
+            );
+        }
+        rows.extend(p.tick(&TickInput::default()).rows);
+    }
+    let fall_s = p.time() - t_stop;
+    let z = p.observe(3).unwrap().p.z;
+    assert!(
+        (z - (z0 - 0.5 * G * fall_s * fall_s)).abs() < 1e-9,
+        "z {z} after {fall_s} s of free fall"
+    );
+    assert!(!rows.is_empty() && rows.iter().all(|r| r.id == 3 && r.mode == "lost"));
+    let r = p.report(true);
+    assert_eq!(r.lost_agents, vec![3]);
+    assert_eq!(r.agents[0].final_mode, "lost");
 }
