@@ -368,6 +368,9 @@ struct Run {
     fleet: Fleet,
     /// Processes killed on purpose by a `kill_agents` step (index in the fleet).
     killed: Vec<usize>,
+    /// Agent processes that died mid-run unasked (index in the fleet): lost
+    /// robots; the run goes on and fails at the end.
+    lost: Vec<usize>,
     /// Agents started by `start_agents` steps so far.
     starts: usize,
     dispatches: Vec<Dispatched>,
@@ -393,6 +396,7 @@ impl Run {
             spawner,
             fleet: Fleet::default(),
             killed: Vec::new(),
+            lost: Vec::new(),
             starts: 0,
             dispatches: Vec::new(),
             pending: None,
@@ -504,6 +508,15 @@ impl Run {
                     fail = Some(format!("plant failed ({})", children::describe(&st)));
                 }
             } else if !st.success() && !self.killed.contains(&i) {
+                if p.name.starts_with("agent-") && self.link.sim_time().is_some() {
+                    eprintln!(
+                        "!!! {} died mid-run ({}): its robot is LOST, the run goes on and FAILS",
+                        p.name,
+                        children::describe(&st)
+                    );
+                    self.lost.push(i);
+                    continue;
+                }
                 fail = Some(format!(
                     "{} exited early ({})\n  last log lines of {}:\n    {}",
                     p.name,
@@ -663,7 +676,8 @@ impl Run {
         self.link.close().await;
 
         let stdout = plant_stdout.await.unwrap_or_default();
-        let report = parse_report(&stdout, &self.run_dir)?;
+        let mut report = parse_report(&stdout, &self.run_dir)?;
+        self.add_lost(&mut report);
         let mut summary = Summary::from_report(
             &self.scenario.name,
             &report,
@@ -672,7 +686,7 @@ impl Run {
         );
         self.count_rejections(&mut summary, &report);
         summary.capt_refused = capt_refused;
-        summary.ok = self.exit_codes(&mut summary, agents_done);
+        summary.ok = self.exit_codes(&mut summary, agents_done) && summary.lost_agents.is_empty();
         std::fs::write(
             self.run_dir.join("summary.json"),
             serde_json::to_string_pretty(&summary)?,
@@ -691,6 +705,19 @@ impl Run {
             report,
             run_dir: self.run_dir,
         })
+    }
+
+    /// The robots the plant lost and those whose agent process died mid-run
+    /// into `report.lost_agents` (ascending, each once).
+    fn add_lost(&self, report: &mut PlantReport) {
+        let died = self.lost.iter().filter_map(|&i| {
+            let name = &self.fleet.procs[i].name;
+            name.strip_prefix("agent-")?.parse::<u32>().ok()
+        });
+        let mut ids: Vec<u32> = report.lost_agents.iter().copied().chain(died).collect();
+        ids.sort_unstable();
+        ids.dedup();
+        report.lost_agents = ids;
     }
 
     /// Write `capt-dispatch.json` and warn about refused or unrun capt

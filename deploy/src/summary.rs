@@ -36,6 +36,14 @@ pub struct Summary {
     /// when none.
     #[serde(skip_serializing_if = "is_zero")]
     pub capt_refused: usize,
+    /// Wall time an agent spent from receiving a sensor frame to publishing
+    /// its command, over all agents and ticks: the 99th percentile and the
+    /// largest, µs (exact order statistics); `null` without samples.
+    pub tick_compute_p99_us: Option<f64>,
+    pub tick_compute_max_us: Option<f64>,
+    /// Robots lost without the scenario asking for it (left, stopped
+    /// answering or died); any makes `ok` false.
+    pub lost_agents: Vec<u32>,
 }
 
 /// Refused messages of a run: each process logs its counters at exit
@@ -107,6 +115,9 @@ impl Summary {
             rejected_messages: Rejected::default(),
             clamped_commands: r.clamped_commands,
             capt_refused: 0,
+            tick_compute_p99_us: r.tick_compute_us.as_ref().map(|p| p.p99),
+            tick_compute_max_us: r.tick_compute_us.as_ref().map(|p| p.max),
+            lost_agents: r.lost_agents.clone(),
         }
     }
 }
@@ -149,6 +160,13 @@ pub fn agent_table(r: &PlantReport) -> String {
                 a.final_p[0], a.final_p[1], a.final_p[2]
             ),
             a.final_mode
+        ));
+    }
+    if !r.lost_agents.is_empty() {
+        out.push_str(&format!(
+            "!!! RUN FAILED: {} robot(s) LOST (left, stopped answering or died without the scenario asking): {:?}\n",
+            r.lost_agents.len(),
+            r.lost_agents
         ));
     }
     out
