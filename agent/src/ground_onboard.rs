@@ -21,10 +21,10 @@
 
 use crate::vehicle_onboard::TickOutput;
 use swarm_core::diff_drive::DiffDriveParams;
+use swarm_core::geometry::Pose2;
 use swarm_core::scenario::{AgentSelector, Scenario, VehicleEntry};
 use swarm_ground::field::Field;
-use swarm_ground::stack::{GroundStack, GroundStackConfig, SensorFrame as StackFrame};
-use swarm_ground::{Pose, TowerEdge};
+use swarm_ground::stack::{GroundStack, GroundStackConfig};
 use swarm_proto::agent_state::AgentState;
 use swarm_proto::agent_to_plant::{ActuatorCommand, Telemetry};
 use swarm_proto::operator::CommandKind;
@@ -51,8 +51,6 @@ pub struct GroundOnboard {
     params: DiffDriveParams,
     origin_m: [f64; 2],
     stack: GroundStack,
-    ticks: [i64; 2],
-    edges: Vec<TowerEdge>,
 }
 
 impl GroundOnboard {
@@ -76,7 +74,7 @@ impl GroundOnboard {
             .table_of(entry.p)
             .map(|i| &g.tables[i])
             .ok_or(GroundOnboardError::NoTable(entry.id))?;
-        let guess = Pose::new(
+        let guess = Pose2::new(
             table.start_guess_m[0],
             table.start_guess_m[1],
             table.start_guess_yaw_rad,
@@ -88,8 +86,6 @@ impl GroundOnboard {
             params,
             origin_m: table.origin_m,
             stack: GroundStack::new(cfg),
-            ticks: [0; 2],
-            edges: Vec::new(),
         })
     }
 
@@ -107,24 +103,12 @@ impl GroundOnboard {
 
     /// One control tick.
     pub fn step(&mut self, frame: &SensorFrame) -> TickOutput {
-        // A frame without counts (not from a ground plant) holds the last ones.
-        let ticks = frame.encoder_ticks.unwrap_or(self.ticks);
-        let d = [ticks[0] - self.ticks[0], ticks[1] - self.ticks[1]];
-        self.ticks = ticks;
-        self.edges.clear();
-        self.edges
-            .extend(frame.tower_edges.iter().map(|e| TowerEdge {
-                angle_rad: e.angle_rad,
-                rising: e.rising,
-            }));
-        let act = self.stack.step(
-            StackFrame {
-                time_s: frame.t,
-                encoder_ticks: ticks,
-                tower_edges: &self.edges,
-            },
-            frame.dt,
-        );
+        // This tick's encoder increments (a frame without counts, not from a
+        // ground plant, holds the last ones).
+        let before = self.stack.encoder_ticks();
+        let act = self.stack.step(frame);
+        let ticks = self.stack.encoder_ticks();
+        let d = [ticks[0] - before[0], ticks[1] - before[1]];
         // Body speeds from this tick's encoder increments (report eqs. 9–11).
         let k = self.params.rad_per_tick() * self.params.wheel_radius_m / frame.dt;
         let (s_l, s_r) = (d[0] as f64 * k, d[1] as f64 * k);

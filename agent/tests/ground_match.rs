@@ -1,33 +1,28 @@
-//! Closed-loop match harness: the plant models of `swarm-plant::ground`
-//! (diff drive with slip, encoders, laser tower, arena, scripted opponent)
-//! and the agent's `ground` stack, in lockstep at 1 kHz, no network.
+//! Closed-loop match harness: the plant's pure loop (`Plant::frames` /
+//! `Plant::tick` through `common::ground`: diff drive with slip, encoders,
+//! laser tower, arena, scripted opponent) and the agent's `ground` stack,
+//! in lockstep at 1 kHz, no network.
 //!
 //! Run the long ones with
 //! `cargo test -p swarm-agent --no-default-features --release --test ground_match -- --nocapture`.
 
-use swarm_core::diff_drive::DiffDriveParams;
+mod common;
+
+use common::ground::{diff_drive, GroundLoop};
+use swarm_core::geometry::Pose2;
+use swarm_core::scenario::{OpponentScript, Scenario};
 use swarm_core::so3::wrap_pi;
-use swarm_core::vehicle::{default_vehicle_dir, VehicleSpec};
 use swarm_ground::ekf::nees;
 use swarm_ground::field::Field;
 use swarm_ground::odometry::Odometry;
-use swarm_ground::stack::{GroundStack, GroundStackConfig, SensorFrame};
-use swarm_ground::{Pose, TowerEdge};
-use swarm_plant::ground::arena::{ArenaLayout, ArenaObjects, ScriptedOpponent};
-use swarm_plant::ground::diff_drive::{ContactCounts, DiffDrive, Disc, Pose2, SlipModel};
-use swarm_plant::ground::laser_tower::LaserTower;
-
-fn eurobot() -> DiffDriveParams {
-    match VehicleSpec::resolve("eurobot", &default_vehicle_dir()) {
-        Ok(VehicleSpec::DiffDrive(p)) => p,
-        other => panic!("eurobot.toml: {other:?}"),
-    }
-}
+use swarm_ground::stack::{GroundStack, GroundStackConfig};
+use swarm_plant::ground::arena::ScriptedOpponent;
+use swarm_plant::ground::diff_drive::{ContactCounts, SlipModel};
 
 struct Setup {
     seed: u64,
     duration_s: f64,
-    opponent: Option<ScriptedOpponent>,
+    opponent: Option<OpponentScript>,
     patrol: bool,
     slip: SlipModel,
     /// Teleport the robot at this time by (dx, dy, dθ).
@@ -63,8 +58,8 @@ struct Report {
 /// into the upper lane and stops at (1.8, 1.62), next to the target at
 /// (1.5, 1.55), for 15 s — just after we have planned our second trip
 /// toward that target (planned at ≈ 27.6 s) — then goes home.
-fn opponent_script() -> ScriptedOpponent {
-    ScriptedOpponent {
+fn opponent_script() -> OpponentScript {
+    OpponentScript {
         waypoints_m: vec![[2.75, 1.7], [1.8, 1.62], [2.75, 1.7]],
         pause_s: vec![25.5, 15.0, 0.0],
         speed_m_s: 0.25,
@@ -73,31 +68,40 @@ fn opponent_script() -> ScriptedOpponent {
     }
 }
 
+/// The shipped Eurobot scenario cut to the match of `setup`: one table
+/// with `setup`'s opponent and slip, `setup.duration_s` long, and the
+/// seed for which the plant's ground robot draws its slip from
+/// `setup.seed` and its tower noise from `setup.seed ^ 0x5eed`
+/// (`GroundWorld::add` derives `sim.seed ^ (id << 32) ^ 0x6772_6f75_6e64`,
+/// which undoes itself).
+fn match_scenario(setup: &Setup) -> Scenario {
+    let mut sc = common::scenario("eurobot");
+    sc.vehicles.truncate(1);
+    let id = sc.vehicles[0].id;
+    sc.duration_s = setup.duration_s;
+    sc.sim.seed = setup.seed ^ (u64::from(id) << 32) ^ 0x6772_6f75_6e64;
+    sc.ground.slip_variance_per_m = setup.slip.variance_per_m;
+    sc.ground.slip_scale_error = setup.slip.scale_error;
+    sc.ground.tables.truncate(1);
+    sc.ground.tables[0].opponent = setup.opponent.clone();
+    sc
+}
+
 fn run(setup: &Setup) -> Report {
-    let p = eurobot();
-    let arena = ArenaLayout::eurobot();
-    let field = Field::eurobot();
-    let dt = 1e-3;
+    let p = diff_drive("eurobot");
+    let mut run = GroundLoop::new(&match_scenario(setup));
+    let id = run.id;
+    let dt = run.plant.dt();
     // Put down by hand in the base: 2 cm and 3° off the nominal start.
-    let truth0 = Pose2 {
-        x_m: 0.27,
-        y_m: 1.68,
-        theta_rad: 3f64.to_radians(),
-    };
-    let guess = Pose::new(0.25, 1.70, 0.0);
-    let mut robot = DiffDrive::new(p.clone(), truth0, setup.slip, setup.seed);
-    let mut tower = LaserTower::new(
-        p.tower_rate_hz,
-        p.tower_angle_noise_rad,
-        setup.seed ^ 0x5eed,
-    );
-    let mut objects = ArenaObjects::new(&arena);
-    let mut cfg = GroundStackConfig::new(p.clone(), field, guess);
+    let truth0 = Pose2::new(0.27, 1.68, 3f64.to_radians());
+    run.plant.set_ground_pose(id, truth0).unwrap();
+    let guess = Pose2::new(0.25, 1.70, 0.0);
+    let opponent = setup.opponent.as_ref().map(ScriptedOpponent::from);
+    let mut cfg = GroundStackConfig::new(p.clone(), Field::eurobot(), guess);
     cfg.strategy.patrol = setup.patrol;
     cfg.strategy.match_duration_s = setup.duration_s;
     let mut stack = GroundStack::new(cfg);
     let mut voltage = [0.0; 2];
-    let mut t = 0.0;
     let mut rep = Report {
         min_opponent_gap_m: f64::INFINITY,
         ..Report::default()
@@ -107,55 +111,31 @@ fn run(setup: &Setup) -> Report {
     let (mut se_opp, mut n_opp) = (0.0, 0usize);
     let (mut se_last, mut n_last) = (0.0, 0usize);
     let steps = (setup.duration_s / dt).round() as usize;
+    // Per tick: the plant's physics step (ending at t) under the last
+    // voltages, then the stack on the frame of what it produced.
     for k in 0..steps {
-        t += dt;
-        let opp_xy = setup.opponent.as_ref().map(|o| o.position(t));
-        let body = setup.opponent.as_ref().zip(opp_xy).map(|(o, c)| Disc {
-            center_m: c,
-            radius_m: o.body_radius_m,
-        });
-        let beacon = setup.opponent.as_ref().zip(opp_xy).map(|(o, c)| Disc {
-            center_m: c,
-            radius_m: o.beacon_radius_m,
-        });
+        let t = run.plant.time() + dt;
         if let Some((tk, d)) = setup.kidnap {
             if (t - tk).abs() < 0.5 * dt {
-                let p0 = robot.pose();
-                robot.set_pose(Pose2 {
-                    x_m: p0.x_m + d[0],
-                    y_m: p0.y_m + d[1],
-                    theta_rad: wrap_pi(p0.theta_rad + d[2]),
-                });
+                let p0 = run.drive().pose();
+                let moved = Pose2::new(p0.x_m + d[0], p0.y_m + d[1], wrap_pi(p0.theta_rad + d[2]));
+                run.plant.set_ground_pose(id, moved).unwrap();
             }
         }
-        let before = robot.pose();
-        robot.step(voltage, &arena, body, dt);
-        let after = robot.pose();
-        let tw = tower.step(before, after, &arena, beacon, t, dt);
-        objects.update(&arena, [after.x_m, after.y_m], dt);
-        let edges: Vec<TowerEdge> = tw
-            .edges
-            .iter()
-            .map(|e| TowerEdge {
-                angle_rad: e.angle_rad,
-                rising: e.rising,
-            })
-            .collect();
-        let ticks = robot.encoder_ticks();
+        run.tick(voltage, None);
+        let frame = run.frame();
+        let ticks = frame
+            .encoder_ticks
+            .expect("a ground robot's frame has encoder counts");
+        let after = run.drive().pose();
+        let opp_xy = opponent.as_ref().map(|o| o.position(t));
         let was_localised = stack.localised();
-        let act = stack.step(
-            SensorFrame {
-                time_s: t,
-                encoder_ticks: ticks,
-                tower_edges: &edges,
-            },
-            dt,
-        );
+        let act = stack.step(&frame);
         voltage = act.voltage_v;
-        if let (Some(c), Some(o)) = (opp_xy, setup.opponent.as_ref()) {
+        if let (Some(c), Some(o)) = (opp_xy, opponent.as_ref()) {
             // Gap between our footprint's circumscribed circle... use the
             // exact footprint: distance from the opponent centre to the rectangle.
-            let corners = robot.corners();
+            let corners = run.drive().corners();
             let gap = rect_distance(&corners, c) - o.body_radius_m;
             rep.min_opponent_gap_m = rep.min_opponent_gap_m.min(gap);
             if let Some(e) = act.opponent_m {
@@ -173,7 +153,7 @@ fn run(setup: &Setup) -> Report {
                 p.wheel_radius_m,
                 p.track_width_m,
                 p.encoder_ticks_per_rev,
-                Pose::new(after.x_m, after.y_m, after.theta_rad),
+                after,
             );
             o.update(ticks);
             odo_only = Some(o);
@@ -194,8 +174,7 @@ fn run(setup: &Setup) -> Report {
                 se_o += (op.x_m - after.x_m).powi(2) + (op.y_m - after.y_m).powi(2);
                 n_err += 1;
                 if k % 100 == 0 {
-                    let truth = Pose::new(after.x_m, after.y_m, after.theta_rad);
-                    rep.nees.push(nees(e, &act.covariance, truth));
+                    rep.nees.push(nees(e, &act.covariance, after));
                 }
             }
         }
@@ -207,7 +186,7 @@ fn run(setup: &Setup) -> Report {
     rep.ekf_pos_rms_last_60s_m = (se_last / n_last.max(1) as f64).sqrt();
     rep.reseeds = stack.stats.total_reseeds;
     rep.opponent_track_rms_m = (se_opp / n_opp.max(1) as f64).sqrt();
-    let fin = robot.pose();
+    let fin = run.drive().pose();
     if let Some(o) = &odo_only {
         let op = o.pose();
         rep.odo_final_pos_err_m = (op.x_m - fin.x_m).hypot(op.y_m - fin.y_m);
@@ -215,9 +194,9 @@ fn run(setup: &Setup) -> Report {
         rep.distance_m = o.distance_m();
     }
     rep.final_true = fin;
-    rep.in_base = arena.base.contains([fin.x_m, fin.y_m]);
-    rep.score = objects.score;
-    rep.contacts = robot.contact_counts();
+    rep.in_base = run.plant.ground().in_base(id).unwrap();
+    rep.score = run.plant.ground().score_of(id).unwrap();
+    rep.contacts = run.drive().contact_counts();
     rep.avoid_count = stack.strategy.avoid_count;
     rep.transitions = stack.strategy.transitions.clone();
     rep.accepted = stack.stats.bearings_accepted;

@@ -1,16 +1,17 @@
-//! The runtime's ground wiring without the network: the plant's
-//! `GroundWorld` and the agent's `GroundOnboard` exchanging the real wire
-//! types (`SensorFrame` with encoder ticks and tower edges, `ActuatorCommand::Wheels`)
-//! in 1 kHz lockstep, on the shipped `eurobot.toml` shortened to 32 s — the
-//! same run as the e2e test `tests/tests/ground.rs`, in-process.
+//! The runtime's ground wiring without the network: the plant's pure loop
+//! (`Plant::frames` / `Plant::tick`, `common::ground`) and the agent's
+//! `GroundOnboard` exchanging the real wire types (`SensorFrame` with
+//! encoder ticks and tower edges, `ActuatorCommand::Wheels`) in 1 kHz
+//! lockstep, on the shipped `eurobot.toml` shortened to 32 s — the same run
+//! as the e2e test `tests/tests/ground.rs`, in-process.
 
+mod common;
+
+use common::ground::{diff_drive, GroundLoop};
 use std::path::Path;
 use swarm_agent::ground_onboard::GroundOnboard;
 use swarm_core::scenario::Scenario;
-use swarm_core::vehicle::{default_vehicle_dir, VehicleSpec};
-use swarm_plant::ground_world::GroundWorld;
 use swarm_proto::agent_to_plant::ActuatorCommand;
-use swarm_proto::plant_to_agent::SensorFrame;
 
 fn scenario(duration_s: f64) -> Scenario {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/scenarios/eurobot.toml");
@@ -35,23 +36,16 @@ struct Outcome {
 fn run(duration_s: f64) -> Outcome {
     let sc = scenario(duration_s);
     let entry = sc.vehicles[0].clone();
-    let params = match VehicleSpec::resolve(&entry.vehicle, &default_vehicle_dir()).unwrap() {
-        VehicleSpec::DiffDrive(d) => d,
-        other => panic!("{other:?}"),
-    };
-    let mut world = GroundWorld::new(&sc.ground, &sc.sim, true).unwrap();
-    world.add(&entry, params.clone(), sc.sim.seed).unwrap();
+    let params = diff_drive(&entry.vehicle);
+    let mut run = GroundLoop::new(&sc);
     let mut onboard = GroundOnboard::new(&sc, &entry, params).unwrap();
-    let dt = 1.0 / sc.sim.control_hz;
     let n = (sc.duration_s * sc.sim.control_hz).round() as u64;
     let (mut se, mut se_after, mut n_after, mut n_cal) = (0.0, 0.0, 0u64, 0u64);
     let mut mode = String::new();
-    for k in 0..n {
-        let t = k as f64 * dt;
-        let mut frame = SensorFrame::new(entry.id, k, t, dt);
-        world.fill_frame(entry.id, &mut frame);
+    for _ in 0..n {
+        let frame = run.frame();
         let out = onboard.step(&frame);
-        let truth = world.truth(entry.id).unwrap();
+        let truth = run.plant.ground().truth(entry.id).unwrap();
         let e2 = (out.telemetry.p_est[0] - truth.p[0]).powi(2)
             + (out.telemetry.p_est[1] - truth.p[1]).powi(2);
         se += e2;
@@ -65,9 +59,9 @@ fn run(duration_s: f64) -> Outcome {
         let ActuatorCommand::Wheels { voltage_v } = out.command else {
             panic!("ground onboard sent {:?}", out.command);
         };
-        world.set_command(entry.id, voltage_v).unwrap();
-        world.step(t + dt, dt, &[]);
+        run.tick(voltage_v, Some(out.telemetry));
     }
+    let world = run.plant.ground();
     Outcome {
         score: world.score_of(entry.id).unwrap(),
         contacts: world.contacts(),

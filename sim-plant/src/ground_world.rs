@@ -26,13 +26,14 @@
 
 use std::collections::BTreeMap;
 use swarm_core::diff_drive::DiffDriveParams;
+use swarm_core::geometry::Pose2;
 use swarm_core::scenario::{GroundConfig, SimConfig, VehicleEntry};
 use swarm_core::so3::wrap_pi;
 use swarm_proto::plant::EventKind;
 use swarm_proto::plant_to_agent::{SensorFrame, TowerEdgeSample};
 
 use crate::ground::arena::{ArenaLayout, ArenaObjects, ScriptedOpponent};
-use crate::ground::diff_drive::{ContactCounts, DiffDrive, Disc, Pose2, SlipModel};
+use crate::ground::diff_drive::{ContactCounts, DiffDrive, Disc, SlipModel};
 use crate::ground::laser_tower::LaserTower;
 use crate::world::World;
 
@@ -188,13 +189,7 @@ impl GroundWorld {
             params.tower_angle_noise_rad,
             s ^ 0x5eed,
         );
-        let opponent = tc.opponent.as_ref().map(|o| ScriptedOpponent {
-            waypoints_m: o.waypoints_m.clone(),
-            pause_s: o.pause_s.clone(),
-            speed_m_s: o.speed_m_s,
-            body_radius_m: o.body_radius_m,
-            beacon_radius_m: o.beacon_radius_m,
-        });
+        let opponent = tc.opponent.as_ref().map(ScriptedOpponent::from);
         self.robots.insert(
             entry.id,
             Robot {
@@ -248,11 +243,7 @@ impl GroundWorld {
             r.drive.step(r.voltage_v, &self.layout, body, dt);
             let after = r.drive.pose();
             let out = r.tower.step(before, after, &self.layout, beacon, t_s, dt);
-            r.edges.extend(out.edges.iter().map(|e| TowerEdgeSample {
-                t: e.time_s,
-                angle_rad: e.angle_rad,
-                rising: e.rising,
-            }));
+            r.edges.extend(out.edges);
             let score_before = r.objects.score;
             r.objects.update(&self.layout, [after.x_m, after.y_m], dt);
             if r.objects.score > score_before {

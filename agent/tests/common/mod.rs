@@ -1,10 +1,13 @@
 //! The closed loop shared by the flight tests: the real [`Onboard`] on the
 //! TRUE state against the plant's own pure loop ([`Plant`]: RK4 at the
 //! scenario's physics rate, motor lag, the scenario's world boxes and
-//! contact checks), in lockstep at the control rate, without the network.
+//! contact checks), in lockstep at the control rate, without the network;
+//! [`ground`] is the same loop for a ground robot.
 
 // Each test file that includes this module uses part of it.
 #![allow(dead_code)]
+pub mod ground;
+
 use nalgebra::{UnitQuaternion, Vector3};
 use std::path::Path;
 use swarm_agent::onboard::Onboard;

@@ -1,8 +1,35 @@
 //! Planar geometry shared by the ground robot's map and the plant's arena:
-//! the one axis-aligned box (with its slab test) and the point–segment
-//! distance. Units m, table frame (origin at a table corner, z up).
+//! the one planar pose, the one axis-aligned box (with its slab test) and
+//! the point–segment distance. Units m, table frame (origin at a table
+//! corner, z up).
 
 use serde::{Deserialize, Serialize};
+
+/// Planar pose of a differential-drive robot: the axle midpoint, m, and
+/// the heading θ, CCW from +x, rad (report 001 §4.1: the odometry state
+/// `(x, y, θ)` of eqs. 9–11). The plant's true pose and the robot's
+/// estimates are both of this type.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Pose2 {
+    pub x_m: f64,
+    pub y_m: f64,
+    pub theta_rad: f64,
+}
+
+impl Pose2 {
+    pub const fn new(x_m: f64, y_m: f64, theta_rad: f64) -> Self {
+        Self {
+            x_m,
+            y_m,
+            theta_rad,
+        }
+    }
+
+    /// The position `[x, y]`, m.
+    pub fn xy(&self) -> [f64; 2] {
+        [self.x_m, self.y_m]
+    }
+}
 
 /// Axis-aligned box `[min, max]` in the plane, m.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

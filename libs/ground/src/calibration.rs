@@ -14,9 +14,9 @@
 //! the caller owns the odometry.
 
 use std::f64::consts::FRAC_PI_2;
+use swarm_core::geometry::Pose2;
 
 use super::navigation::Navigator;
-use super::Pose;
 
 /// Which coordinate a wall fixes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -35,16 +35,16 @@ pub struct WallBump {
 }
 
 impl WallBump {
-    fn pose_after(&self, current: Pose, back_offset_m: f64) -> Pose {
+    fn pose_after(&self, current: Pose2, back_offset_m: f64) -> Pose2 {
         // Facing away from the wall: the centre is back_offset in front of it.
         let (s, c) = self.heading_rad.sin_cos();
         match self.axis {
-            Axis::X => Pose::new(
+            Axis::X => Pose2::new(
                 self.wall_m + c.signum() * back_offset_m,
                 current.y_m,
                 self.heading_rad,
             ),
-            Axis::Y => Pose::new(
+            Axis::Y => Pose2::new(
                 current.x_m,
                 self.wall_m + s.signum() * back_offset_m,
                 self.heading_rad,
@@ -100,7 +100,7 @@ impl CalibrationConfig {
 enum Phase {
     Rotate(usize),
     Back(usize),
-    Out(usize, Pose),
+    Out(usize, Pose2),
     Done,
     Failed,
 }
@@ -110,7 +110,7 @@ enum Phase {
 pub struct CalibrationOutput {
     pub wheel_ref_rad_s: [f64; 2],
     /// Set the odometry/estimate to this pose now.
-    pub pose_reset: Option<Pose>,
+    pub pose_reset: Option<Pose2>,
     pub done: bool,
     pub failed: bool,
 }
@@ -144,7 +144,7 @@ impl Calibration {
     /// measured wheel speeds, `nav` provides the in-place rotation law.
     pub fn step(
         &mut self,
-        pose: Pose,
+        pose: Pose2,
         wheel_speed_rad_s: [f64; 2],
         nav: &Navigator,
         dt: f64,
@@ -212,9 +212,9 @@ mod tests {
     #[test]
     fn pose_after_a_bump_sits_back_offset_from_the_wall() {
         let c = CalibrationConfig::eurobot(0.13, 0.03, 2.0);
-        let p = c.bumps[0].pose_after(Pose::new(0.2, 1.7, 0.1), 0.13);
-        assert_eq!(p, Pose::new(0.13, 1.7, 0.0));
-        let p = c.bumps[1].pose_after(Pose::new(0.25, 1.8, -1.5), 0.13);
+        let p = c.bumps[0].pose_after(Pose2::new(0.2, 1.7, 0.1), 0.13);
+        assert_eq!(p, Pose2::new(0.13, 1.7, 0.0));
+        let p = c.bumps[1].pose_after(Pose2::new(0.25, 1.8, -1.5), 0.13);
         assert!((p.y_m - 1.87).abs() < 1e-12 && p.theta_rad == -FRAC_PI_2 && p.x_m == 0.25);
     }
 
@@ -223,7 +223,7 @@ mod tests {
         let c = CalibrationConfig::eurobot(0.13, 0.03, 2.0);
         let nav = Navigator::new(NavConfig::new(0.03, 0.25));
         let mut cal = Calibration::new(c);
-        let pose = Pose::new(0.2, 1.7, 0.0);
+        let pose = Pose2::new(0.2, 1.7, 0.0);
         // Aligned already: goes straight to backing.
         let _ = cal.step(pose, [0.0; 2], &nav, 1e-3);
         let w = -c.back_speed_m_s / c.wheel_radius_m;
@@ -238,6 +238,6 @@ mod tests {
                 break;
             }
         }
-        assert_eq!(reset, Some(Pose::new(0.13, 1.7, 0.0)));
+        assert_eq!(reset, Some(Pose2::new(0.13, 1.7, 0.0)));
     }
 }

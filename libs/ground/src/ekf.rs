@@ -30,10 +30,10 @@
 //! revolution).
 
 use nalgebra::{Matrix2, Matrix3, Matrix3x2, RowVector3, Vector3};
+use swarm_core::geometry::Pose2;
 use swarm_core::so3::wrap_pi;
 
 use super::odometry::WheelIncrement;
-use super::Pose;
 
 /// Filter constants.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -79,7 +79,7 @@ pub struct Ekf {
 }
 
 impl Ekf {
-    pub fn new(config: EkfConfig, track_m: f64, pose: Pose, covariance: Matrix3<f64>) -> Self {
+    pub fn new(config: EkfConfig, track_m: f64, pose: Pose2, covariance: Matrix3<f64>) -> Self {
         Self {
             config,
             track_m,
@@ -88,8 +88,8 @@ impl Ekf {
         }
     }
 
-    pub fn pose(&self) -> Pose {
-        Pose::new(self.x[0], self.x[1], self.x[2])
+    pub fn pose(&self) -> Pose2 {
+        Pose2::new(self.x[0], self.x[1], self.x[2])
     }
 
     pub fn covariance(&self) -> Matrix3<f64> {
@@ -97,7 +97,7 @@ impl Ekf {
     }
 
     /// Re-initialise (e.g. after calibration).
-    pub fn reset(&mut self, pose: Pose, covariance: Matrix3<f64>) {
+    pub fn reset(&mut self, pose: Pose2, covariance: Matrix3<f64>) {
         self.x = Vector3::new(pose.x_m, pose.y_m, pose.theta_rad);
         self.p = covariance;
     }
@@ -185,7 +185,7 @@ impl Ekf {
 }
 
 /// Normalised estimation error squared of a pose estimate (3 dof).
-pub fn nees(estimate: Pose, covariance: &Matrix3<f64>, truth: Pose) -> f64 {
+pub fn nees(estimate: Pose2, covariance: &Matrix3<f64>, truth: Pose2) -> f64 {
     let e = Vector3::new(
         truth.x_m - estimate.x_m,
         truth.y_m - estimate.y_m,
@@ -205,7 +205,7 @@ mod tests {
         Ekf::new(
             EkfConfig::default(),
             0.25,
-            Pose::new(1.0, 1.0, 0.5),
+            Pose2::new(1.0, 1.0, 0.5),
             Matrix3::from_diagonal(&Vector3::new(1e-4, 1e-4, 1e-3)),
         )
     }
@@ -259,7 +259,7 @@ mod tests {
 
     #[test]
     fn bearings_pull_the_estimate_to_the_truth() {
-        let truth = Pose::new(1.02, 0.97, 0.52);
+        let truth = Pose2::new(1.02, 0.97, 0.52);
         let mut e = filter();
         let beacons = [[-0.05, -0.05], [-0.05, 2.05], [3.05, 1.0]];
         for _ in 0..20 {
@@ -279,7 +279,7 @@ mod tests {
         let mut e = Ekf::new(
             EkfConfig::default(),
             0.25,
-            Pose::new(1.0, 1.0, 0.0),
+            Pose2::new(1.0, 1.0, 0.0),
             Matrix3::from_diagonal(&Vector3::new(1e-4, 1e-4, 1e-4)),
         );
         // Beacon straight behind: predicted bearing = ±π.

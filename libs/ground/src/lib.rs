@@ -13,8 +13,13 @@
 //! * [`opponent`] — opponent tracking and path blocking (§6.3).
 //! * [`strategy`] — the game finite-state machine (§7.2).
 //! * [`field`] — what the robot knows of the table.
-//! * [`stack`] — everything wired together: encoder ticks and tower edges
-//!   in, motor voltages and the published `mode` out, at 1 kHz.
+//! * [`stack`] — everything wired together: the plant's sensor frame
+//!   (encoder ticks and tower edges) in, motor voltages and the published
+//!   `mode` out, at 1 kHz.
+//!
+//! Poses are [`swarm_core::geometry::Pose2`] (table frame); tower edges are
+//! the wire's [`swarm_proto::plant_to_agent::TowerEdgeSample`], as the
+//! plant sends them.
 
 pub mod astar;
 pub mod calibration;
@@ -27,36 +32,6 @@ pub mod stack;
 pub mod strategy;
 pub mod total;
 pub mod wheel_pi;
-
-/// Planar pose of the robot: axle midpoint and heading θ (CCW from +x).
-#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
-pub struct Pose {
-    pub x_m: f64,
-    pub y_m: f64,
-    pub theta_rad: f64,
-}
-
-impl Pose {
-    pub fn new(x_m: f64, y_m: f64, theta_rad: f64) -> Self {
-        Self {
-            x_m,
-            y_m,
-            theta_rad,
-        }
-    }
-
-    pub fn xy(&self) -> [f64; 2] {
-        [self.x_m, self.y_m]
-    }
-}
-
-/// One laser-tower edge as the runtime receives it.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct TowerEdge {
-    /// Tower angle relative to the heading, `(−π, π]`, rad.
-    pub angle_rad: f64,
-    pub rising: bool,
-}
 
 /// Distance between two points, m.
 pub(crate) fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {

@@ -13,9 +13,8 @@
 //! floor so the robot does arrive; hysteresis (re-align only above
 //! `realign_rad`) avoids chattering between the two modes.
 
+use swarm_core::geometry::Pose2;
 use swarm_core::so3::wrap_pi;
-
-use super::Pose;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NavConfig {
@@ -92,7 +91,7 @@ impl Navigator {
     }
 
     /// One step toward `target_m` from `pose`, with speed cap `v_cap_m_s`.
-    pub fn step(&mut self, pose: Pose, target_m: [f64; 2], v_cap_m_s: f64) -> NavOutput {
+    pub fn step(&mut self, pose: Pose2, target_m: [f64; 2], v_cap_m_s: f64) -> NavOutput {
         let c = self.config;
         let dx = target_m[0] - pose.x_m;
         let dy = target_m[1] - pose.y_m;
@@ -141,7 +140,7 @@ impl Navigator {
     }
 
     /// Rotate in place to `heading_rad`; returns refs and whether within `tol_rad`.
-    pub fn rotate_to(&self, pose: Pose, heading_rad: f64, tol_rad: f64) -> ([f64; 2], bool) {
+    pub fn rotate_to(&self, pose: Pose2, heading_rad: f64, tol_rad: f64) -> ([f64; 2], bool) {
         let c = self.config;
         let e = wrap_pi(heading_rad - pose.theta_rad);
         if e.abs() <= tol_rad {
@@ -162,11 +161,11 @@ mod tests {
     use super::*;
 
     /// Unicycle integration of the wheel references (perfect wheels).
-    fn integrate(p: Pose, w: [f64; 2], c: &NavConfig, dt: f64) -> Pose {
+    fn integrate(p: Pose2, w: [f64; 2], c: &NavConfig, dt: f64) -> Pose2 {
         let v = 0.5 * c.wheel_radius_m * (w[0] + w[1]);
         let om = c.wheel_radius_m * (w[1] - w[0]) / c.track_m;
         let mid = p.theta_rad + 0.5 * om * dt;
-        Pose::new(
+        Pose2::new(
             p.x_m + v * dt * mid.cos(),
             p.y_m + v * dt * mid.sin(),
             wrap_pi(p.theta_rad + om * dt),
@@ -177,7 +176,7 @@ mod tests {
     fn rotates_first_then_drives_and_arrives() {
         let c = NavConfig::new(0.03, 0.25);
         let mut n = Navigator::new(c);
-        let mut p = Pose::new(0.5, 0.5, std::f64::consts::PI);
+        let mut p = Pose2::new(0.5, 0.5, std::f64::consts::PI);
         let target = [1.5, 0.8];
         let first = n.step(p, target, 1.0);
         // Target behind: pure rotation, CCW or CW but no translation.

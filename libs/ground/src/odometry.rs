@@ -14,9 +14,8 @@
 //!
 //! Feed it the cumulative encoder counts at every control period (1 kHz).
 
+use swarm_core::geometry::Pose2;
 use swarm_core::so3::wrap_pi;
-
-use super::Pose;
 
 /// Wheel displacements over one period, m (left, right).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -38,11 +37,11 @@ impl WheelIncrement {
 }
 
 /// Midpoint integration of one increment (eqs. 9–11).
-pub fn integrate(pose: Pose, inc: WheelIncrement, track_m: f64) -> Pose {
+pub fn integrate(pose: Pose2, inc: WheelIncrement, track_m: f64) -> Pose2 {
     let ds = inc.distance_m();
     let dth = inc.rotation_rad(track_m);
     let mid = pose.theta_rad + 0.5 * dth;
-    Pose {
+    Pose2 {
         x_m: pose.x_m + ds * mid.cos(),
         y_m: pose.y_m + ds * mid.sin(),
         theta_rad: wrap_pi(pose.theta_rad + dth),
@@ -57,12 +56,12 @@ pub struct Odometry {
     /// Wheel angle per tick, rad.
     pub rad_per_tick: f64,
     last_ticks: Option<[i64; 2]>,
-    pose: Pose,
+    pose: Pose2,
     distance_m: f64,
 }
 
 impl Odometry {
-    pub fn new(wheel_radius_m: f64, track_m: f64, ticks_per_rev: u32, pose: Pose) -> Self {
+    pub fn new(wheel_radius_m: f64, track_m: f64, ticks_per_rev: u32, pose: Pose2) -> Self {
         Self {
             wheel_radius_m,
             track_m,
@@ -73,12 +72,12 @@ impl Odometry {
         }
     }
 
-    pub fn pose(&self) -> Pose {
+    pub fn pose(&self) -> Pose2 {
         self.pose
     }
 
     /// Overwrite the pose (calibration, or re-seeding from the EKF).
-    pub fn set_pose(&mut self, pose: Pose) {
+    pub fn set_pose(&mut self, pose: Pose2) {
         self.pose = pose;
     }
 
@@ -140,7 +139,7 @@ mod tests {
             left_m: (rad - b / 2.0) * dth,
             right_m: (rad + b / 2.0) * dth,
         };
-        let mut p = Pose::new(1.0, 1.0, 0.0);
+        let mut p = Pose2::new(1.0, 1.0, 0.0);
         for _ in 0..n {
             p = integrate(p, inc, b);
         }
@@ -150,7 +149,7 @@ mod tests {
 
     #[test]
     fn ticks_become_metres() {
-        let mut o = Odometry::new(0.03, 0.25, 38000, Pose::new(0.0, 0.0, 0.0));
+        let mut o = Odometry::new(0.03, 0.25, 38000, Pose2::new(0.0, 0.0, 0.0));
         assert_eq!(o.update([100, 100]), WheelIncrement::default());
         let inc = o.update([100 + 38000, 100 + 38000]);
         let lap = std::f64::consts::TAU * 0.03;

@@ -12,10 +12,10 @@
 //! Mahalanobis gate (χ²₂).
 
 use nalgebra::{Matrix2, Matrix2x4, Matrix4, Vector2, Vector4};
+use swarm_core::geometry::Pose2;
 
 use super::field::point_segment_distance;
 use super::total::Sighting;
-use super::Pose;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct OpponentConfig {
@@ -43,7 +43,7 @@ impl Default for OpponentConfig {
 }
 
 /// Position measurement (and its covariance) of a sighting of the opponent.
-pub fn measure(pose: Pose, s: &Sighting, cfg: &OpponentConfig) -> (Vector2<f64>, Matrix2<f64>) {
+pub fn measure(pose: Pose2, s: &Sighting, cfg: &OpponentConfig) -> (Vector2<f64>, Matrix2<f64>) {
     let d = s.range_m(cfg.beacon_radius_m);
     let a = pose.theta_rad + s.bearing_rad;
     let (sa, ca) = a.sin_cos();
@@ -102,7 +102,7 @@ impl OpponentTracker {
     }
 
     /// Offer a sighting believed to be the opponent; returns whether used.
-    pub fn update(&mut self, pose: Pose, s: &Sighting) -> bool {
+    pub fn update(&mut self, pose: Pose2, s: &Sighting) -> bool {
         let (z, r) = measure(pose, s, &self.config);
         if !(z[0].is_finite() && z[1].is_finite()) {
             return false;
@@ -181,7 +181,7 @@ mod tests {
         let mut t = OpponentTracker::new(cfg);
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let n = Normal::new(0.0, cfg.edge_sigma_rad).unwrap();
-        let pose = Pose::new(0.5, 1.0, 0.2);
+        let pose = Pose2::new(0.5, 1.0, 0.2);
         let mut raw_err = Vec::new();
         let mut filt_err = Vec::new();
         // Opponent moving at 0.3 m/s along x, 1.5–2 m away; 15 sightings/s.

@@ -1,8 +1,9 @@
 //! The whole onboard stack wired together, as the runtime will drive it.
 //!
-//! Feed [`GroundStack::step`] at the control rate (1 kHz) with a
+//! Feed [`GroundStack::step`] at the control rate (1 kHz) with the plant's
 //! [`SensorFrame`]: the cumulative encoder counts of both wheels and the
-//! laser-tower edges detected since the previous frame (in sweep order).
+//! laser-tower edges detected since the previous frame (in sweep order);
+//! its `t` and `dt` are the stack's time and period.
 //! It returns the motor voltages and what to publish (mode, pose estimate
 //! and covariance, opponent estimate).
 //!
@@ -20,6 +21,8 @@
 
 use nalgebra::{Matrix3, Vector3};
 use swarm_core::diff_drive::DiffDriveParams;
+use swarm_core::geometry::Pose2;
+use swarm_proto::plant_to_agent::SensorFrame;
 
 use super::calibration::CalibrationConfig;
 use super::ekf::{Ekf, EkfConfig};
@@ -30,7 +33,6 @@ use super::opponent::{OpponentConfig, OpponentTracker};
 use super::strategy::{Mode, Strategy, StrategyConfig, StrategyInput};
 use super::total::{predicted_bearing, total, EdgePairer, Sighting};
 use super::wheel_pi::{TickSpeed, WheelPi, WheelPiGains};
-use super::{Pose, TowerEdge};
 
 /// Everything the stack needs to be built.
 #[derive(Debug, Clone)]
@@ -38,7 +40,7 @@ pub struct GroundStackConfig {
     pub params: DiffDriveParams,
     pub field: Field,
     /// Where the robot was put down (rough), used until calibration ends.
-    pub initial_guess: Pose,
+    pub initial_guess: Pose2,
     pub ekf: EkfConfig,
     pub opponent: OpponentConfig,
     pub strategy: StrategyConfig,
@@ -55,7 +57,7 @@ pub struct GroundStackConfig {
 }
 
 impl GroundStackConfig {
-    pub fn new(params: DiffDriveParams, field: Field, initial_guess: Pose) -> Self {
+    pub fn new(params: DiffDriveParams, field: Field, initial_guess: Pose2) -> Self {
         let r = params.footprint_radius_m();
         let mut wheel_pi = WheelPiGains::for_robot(&params);
         wheel_pi.accel_limit_rad_s2 = 40.0;
@@ -84,16 +86,6 @@ impl GroundStackConfig {
     }
 }
 
-/// Sensor input of one control period.
-#[derive(Debug, Clone, Copy)]
-pub struct SensorFrame<'a> {
-    pub time_s: f64,
-    /// Cumulative encoder counts (left, right).
-    pub encoder_ticks: [i64; 2],
-    /// Tower edges detected since the previous frame, in sweep order.
-    pub tower_edges: &'a [TowerEdge],
-}
-
 /// Output of one control period.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Actuation {
@@ -101,7 +93,7 @@ pub struct Actuation {
     pub voltage_v: [f64; 2],
     /// The strategy state, for the published `mode`.
     pub mode: &'static str,
-    pub pose: Pose,
+    pub pose: Pose2,
     pub covariance: Matrix3<f64>,
     pub opponent_m: Option<[f64; 2]>,
     /// Whether the EKF is running (calibration done).
@@ -133,6 +125,8 @@ pub struct GroundStack {
     recent: Vec<(f64, Sighting)>,
     last_accept_s: f64,
     time_s: f64,
+    /// The cumulative encoder counts (left, right) of the last frame.
+    encoder_ticks: [i64; 2],
     pub stats: StackStats,
 }
 
@@ -174,13 +168,14 @@ impl GroundStack {
             recent: Vec::new(),
             last_accept_s: 0.0,
             time_s: 0.0,
+            encoder_ticks: [0; 2],
             stats: StackStats::default(),
             config,
         }
     }
 
     /// Current best pose estimate.
-    pub fn pose(&self) -> Pose {
+    pub fn pose(&self) -> Pose2 {
         if self.localised {
             self.ekf.pose()
         } else {
@@ -200,26 +195,34 @@ impl GroundStack {
         self.localised
     }
 
-    /// One control period.
-    pub fn step(&mut self, frame: SensorFrame<'_>, dt: f64) -> Actuation {
-        let inc = self.odometry.update(frame.encoder_ticks);
+    /// The cumulative encoder counts (left, right) of the last frame.
+    pub fn encoder_ticks(&self) -> [i64; 2] {
+        self.encoder_ticks
+    }
+
+    /// One control period of `frame.dt` s ending at `frame.t` s. A frame
+    /// without encoder counts (not from a ground plant) holds the last ones.
+    pub fn step(&mut self, frame: &SensorFrame) -> Actuation {
+        let (ticks, dt) = (frame.encoder_ticks.unwrap_or(self.encoder_ticks), frame.dt);
+        self.encoder_ticks = ticks;
+        let inc = self.odometry.update(ticks);
         let w = [
-            self.speeds[0].update(frame.encoder_ticks[0], dt),
-            self.speeds[1].update(frame.encoder_ticks[1], dt),
+            self.speeds[0].update(ticks[0], dt),
+            self.speeds[1].update(ticks[1], dt),
         ];
         if self.localised {
             self.ekf.predict(inc);
         }
-        self.opponent.predict(frame.time_s);
-        self.time_s = frame.time_s;
-        for e in frame.tower_edges {
+        self.opponent.predict(frame.t);
+        self.time_s = frame.t;
+        for e in &frame.tower_edges {
             if let Some(s) = self.pairer.push(*e) {
                 self.handle_sighting(s);
             }
         }
         let out = self.strategy.step(
             StrategyInput {
-                time_s: frame.time_s,
+                time_s: frame.t,
                 pose: self.pose(),
                 wheel_speed_rad_s: w,
                 opponent_m: self.opponent.position(),
@@ -236,7 +239,7 @@ impl GroundStack {
                 Matrix3::from_diagonal(&Vector3::new(s[0] * s[0], s[1] * s[1], s[2] * s[2])),
             );
             self.localised = true;
-            self.last_accept_s = frame.time_s;
+            self.last_accept_s = frame.t;
         }
         let stop = out.mode == Mode::End;
         let mut voltage_v = [0.0; 2];
@@ -330,7 +333,7 @@ impl GroundStack {
         let f = &self.config.field;
         let sigma_w = std::f64::consts::SQRT_2 * self.config.params.tower_angle_noise_rad.max(1e-4);
         let n = self.recent.len();
-        let mut best: Option<(f64, Pose)> = None;
+        let mut best: Option<(f64, Pose2)> = None;
         for i in 0..n {
             for j in (0..n).filter(|&j| j != i) {
                 for k in (0..n).filter(|&k| k != i && k != j) {

@@ -24,14 +24,15 @@
 use std::f64::consts::PI;
 use std::ops::ControlFlow;
 
+use swarm_core::geometry::Pose2;
 use swarm_core::so3::wrap_pi;
 
 use super::astar::NodeGraph;
 use super::calibration::{Calibration, CalibrationConfig};
+use super::dist;
 use super::field::{point_segment_distance, Field};
 use super::navigation::{NavConfig, Navigator};
 use super::total::predicted_bearing;
-use super::{dist, Pose};
 
 /// The states of the game.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -114,7 +115,7 @@ impl StrategyConfig {
 pub struct StrategyInput {
     pub time_s: f64,
     /// Best pose estimate (odometry during calibration, EKF after).
-    pub pose: Pose,
+    pub pose: Pose2,
     /// Measured wheel speeds (left, right), rad/s.
     pub wheel_speed_rad_s: [f64; 2],
     /// Tracked opponent position, if any.
@@ -126,7 +127,7 @@ pub struct StrategyInput {
 pub struct StrategyOutput {
     pub wheel_ref_rad_s: [f64; 2],
     /// Calibration result to apply to the odometry now.
-    pub pose_reset: Option<Pose>,
+    pub pose_reset: Option<Pose2>,
     /// Calibration just finished (start the EKF).
     pub calibrated: bool,
     pub mode: Mode,
@@ -467,7 +468,7 @@ impl Strategy {
     fn guard_leg(
         &mut self,
         t: f64,
-        pose: Pose,
+        pose: Pose2,
         next_xy: [f64; 2],
         o: [f64; 2],
     ) -> ControlFlow<StrategyOutput, f64> {
@@ -511,7 +512,7 @@ impl Strategy {
     fn out_of_time(
         &mut self,
         t: f64,
-        pose: Pose,
+        pose: Pose2,
         next: usize,
         next_xy: [f64; 2],
         opponent_m: Option<[f64; 2]>,

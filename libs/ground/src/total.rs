@@ -42,9 +42,9 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
+use swarm_core::geometry::Pose2;
 use swarm_core::so3::wrap_pi;
-
-use super::{Pose, TowerEdge};
+use swarm_proto::plant_to_agent::TowerEdgeSample;
 
 /// Replacement for an infinite cotangent (Pierlot & Van Droogenbroeck).
 pub const COT_MAX: f64 = 1e8;
@@ -52,7 +52,7 @@ pub const COT_MAX: f64 = 1e8;
 /// A ToTal position fix.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TotalFix {
-    pub pose: Pose,
+    pub pose: Pose2,
     /// `1/|D|`, m⁻²: large near the singular circle (unreliable fix).
     pub inv_abs_d: f64,
 }
@@ -124,13 +124,13 @@ pub fn total(beacons_m: [[f64; 2]; 3], bearings_rad: [f64; 3]) -> Result<TotalFi
         c += th.cos();
     }
     Ok(TotalFix {
-        pose: Pose::new(xr, yr, s.atan2(c)),
+        pose: Pose2::new(xr, yr, s.atan2(c)),
         inv_abs_d: 1.0 / d.abs(),
     })
 }
 
 /// Bearing of a beacon from a pose, relative to the heading, `(−π, π]`.
-pub fn predicted_bearing(pose: Pose, beacon_m: [f64; 2]) -> f64 {
+pub fn predicted_bearing(pose: Pose2, beacon_m: [f64; 2]) -> f64 {
     wrap_pi((beacon_m[1] - pose.y_m).atan2(beacon_m[0] - pose.x_m) - pose.theta_rad)
 }
 
@@ -181,7 +181,7 @@ impl EdgePairer {
         }
     }
 
-    pub fn push(&mut self, edge: TowerEdge) -> Option<Sighting> {
+    pub fn push(&mut self, edge: TowerEdgeSample) -> Option<Sighting> {
         if edge.rising {
             self.pending_rising = Some(edge.angle_rad);
             None
@@ -194,7 +194,7 @@ impl EdgePairer {
 
 /// Pair all edges of one revolution (edges in sweep order; the pair may
 /// straddle the revolution's start, so the list is treated as circular).
-pub fn pair_revolution(edges: &[TowerEdge], max_width_rad: f64) -> Vec<Sighting> {
+pub fn pair_revolution(edges: &[TowerEdgeSample], max_width_rad: f64) -> Vec<Sighting> {
     let n = edges.len();
     let mut out = Vec::new();
     for i in 0..n {
@@ -286,7 +286,7 @@ pub fn error_field(
         for (ix, &x) in xs_m.iter().enumerate() {
             let (mut se, mut sd, mut k) = (0.0, 0.0, 0usize);
             for _ in 0..samples {
-                let pose = Pose::new(x, y, heading.sample(&mut rng));
+                let pose = Pose2::new(x, y, heading.sample(&mut rng));
                 let mut a = [0.0; 3];
                 for (ai, b) in a.iter_mut().zip(beacons_m) {
                     let n = noise.map(|d| d.sample(&mut rng)).unwrap_or(0.0);
@@ -335,7 +335,7 @@ mod tests {
         let mut worst = (0.0f64, 0.0f64);
         let mut n_ok = 0;
         for _ in 0..10_000 {
-            let pose = Pose::new(
+            let pose = Pose2::new(
                 rng.gen_range(0.0..3.0),
                 rng.gen_range(0.0..2.0),
                 rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI),
@@ -386,8 +386,8 @@ mod tests {
         let y = 0.2;
         let x = ux + (rad * rad - (y - uy).powi(2)).sqrt();
         assert!(x > 0.0 && x < 3.0, "{x}");
-        let near = Pose::new(x - 0.002, y, 0.3);
-        let inside = Pose::new(1.0, 1.0, 0.3);
+        let near = Pose2::new(x - 0.002, y, 0.3);
+        let inside = Pose2::new(1.0, 1.0, 0.3);
         let a_near = f.beacons_m.map(|b| predicted_bearing(near, b));
         let a_in = f.beacons_m.map(|b| predicted_bearing(inside, b));
         let r_near = total(f.beacons_m, a_near)
@@ -462,7 +462,8 @@ mod tests {
 
     #[test]
     fn pairing_handles_lost_edges_and_the_revolution_cut() {
-        let e = |a: f64, rising| TowerEdge {
+        let e = |a: f64, rising| TowerEdgeSample {
+            t: 0.0,
             angle_rad: a,
             rising,
         };

@@ -5,6 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 use swarm_core::eurobot;
+use swarm_core::scenario::OpponentScript;
 
 pub use swarm_core::geometry::Aabb;
 
@@ -150,6 +151,19 @@ pub struct ScriptedOpponent {
     pub body_radius_m: f64,
     /// Radius of the beacon it carries (seen by our tower, occludes), m.
     pub beacon_radius_m: f64,
+}
+
+impl From<&OpponentScript> for ScriptedOpponent {
+    /// The opponent a scenario's `[ground.tables.opponent]` describes.
+    fn from(o: &OpponentScript) -> Self {
+        Self {
+            waypoints_m: o.waypoints_m.clone(),
+            pause_s: o.pause_s.clone(),
+            speed_m_s: o.speed_m_s,
+            body_radius_m: o.body_radius_m,
+            beacon_radius_m: o.beacon_radius_m,
+        }
+    }
 }
 
 impl ScriptedOpponent {

@@ -48,13 +48,8 @@ use swarm_core::so3::wrap_pi;
 use super::arena::ArenaLayout;
 use super::dc_motor::{apply_coulomb, DcMotor, DcMotorParams};
 
-/// Planar pose: position of the axle midpoint and heading θ (CCW from +x).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Pose2 {
-    pub x_m: f64,
-    pub y_m: f64,
-    pub theta_rad: f64,
-}
+/// The robot's planar pose (axle midpoint, heading), the one of core.
+pub use swarm_core::geometry::Pose2;
 
 /// Wheel–floor interaction (the non-deterministic part of odometry).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -15,30 +15,23 @@
 //! beacon (a disc at tower height) or an obstacle flagged `occludes_laser`.
 //! The opponent's beacon is itself a reflector and produces edges too; the
 //! tower does not say which edge belongs to which beacon.
+//! Edges come out as the wire's [`TowerEdgeSample`], as the agent receives
+//! them in its sensor frame.
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
+use swarm_core::geometry::{point_segment_distance, Pose2};
 use swarm_core::so3::wrap_pi;
+use swarm_proto::plant_to_agent::TowerEdgeSample;
 
 use super::arena::ArenaLayout;
-use super::diff_drive::{Disc, Pose2};
-
-/// One detected edge.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TowerEdge {
-    /// Tower angle at the crossing, relative to the heading, `(−π, π]`, rad.
-    pub angle_rad: f64,
-    /// Rising (beam enters the beacon) or falling (leaves it).
-    pub rising: bool,
-    /// Time of the crossing, s.
-    pub time_s: f64,
-}
+use super::diff_drive::Disc;
 
 /// All edges of one revolution.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct TowerRevolution {
-    pub edges: Vec<TowerEdge>,
+    pub edges: Vec<TowerEdgeSample>,
     /// Time at which the revolution ended, s.
     pub end_time_s: f64,
 }
@@ -47,7 +40,7 @@ pub struct TowerRevolution {
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct TowerOutput {
     /// Edges crossed during this step, in time order.
-    pub edges: Vec<TowerEdge>,
+    pub edges: Vec<TowerEdgeSample>,
     /// The revolution that ended during this step, if any.
     pub revolution: Option<TowerRevolution>,
 }
@@ -59,7 +52,7 @@ pub struct LaserTower {
     pub noise_rad: f64,
     /// Beam angle relative to the heading, `(−π, π]`.
     beam_rad: f64,
-    current: Vec<TowerEdge>,
+    current: Vec<TowerEdgeSample>,
     rng: ChaCha8Rng,
 }
 
@@ -104,7 +97,7 @@ impl LaserTower {
         if let Some(o) = opponent_beacon {
             reflectors.push((o, true));
         }
-        let mut found: Vec<(f64, TowerEdge)> = Vec::new();
+        let mut found: Vec<(f64, TowerEdgeSample)> = Vec::new();
         for (disc, is_opponent) in &reflectors {
             let e0 = edge_angles(pose_start, disc);
             let e1 = edge_angles(pose_end, disc);
@@ -151,10 +144,10 @@ impl LaserTower {
                 };
                 found.push((
                     s,
-                    TowerEdge {
+                    TowerEdgeSample {
+                        t: t_s - dt + s * dt,
                         angle_rad: wrap_pi(angle + noise),
                         rising,
-                        time_s: t_s - dt + s * dt,
                     },
                 ));
             }
@@ -216,15 +209,7 @@ fn lerp_pose(a: Pose2, b: Pose2, s: f64) -> Pose2 {
 
 /// Whether segment `a → b` passes within the disc.
 pub fn segment_hits_disc(a: [f64; 2], b: [f64; 2], d: &Disc) -> bool {
-    let ab = [b[0] - a[0], b[1] - a[1]];
-    let len2 = ab[0] * ab[0] + ab[1] * ab[1];
-    let t = if len2 > 0.0 {
-        (((d.center_m[0] - a[0]) * ab[0] + (d.center_m[1] - a[1]) * ab[1]) / len2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    let q = [a[0] + t * ab[0], a[1] + t * ab[1]];
-    (q[0] - d.center_m[0]).hypot(q[1] - d.center_m[1]) < d.radius_m
+    point_segment_distance(d.center_m, a, b) < d.radius_m
 }
 
 #[cfg(test)]
