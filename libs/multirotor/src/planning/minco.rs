@@ -136,8 +136,13 @@ impl BandCholesky {
         }
         for i in (0..self.n).rev() {
             let mut s = x[i];
-            for k in (i + 1)..(i + b + 1).min(self.n) {
-                s -= self.band[self.at(k, i)] * x[k];
+            for (k, xk) in x
+                .iter()
+                .enumerate()
+                .take((i + b + 1).min(self.n))
+                .skip(i + 1)
+            {
+                s -= self.band[self.at(k, i)] * xk;
             }
             x[i] = s / self.band[self.at(i, i)];
         }
@@ -430,13 +435,13 @@ pub fn minimise(
     let mut iterations = 0;
     while iterations < opts.max_iterations {
         let gmax = g.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-        if !(gmax > 1e-10 * f.abs()) {
+        if gmax.is_nan() || gmax <= 1e-10 * f.abs() {
             break;
         }
         iterations += 1;
         let mut d = lbfgs_direction(&g, &hist);
         let mut slope: f64 = d.iter().zip(&g).map(|(a, b)| a * b).sum();
-        if !(slope < 0.0) {
+        if slope.is_nan() || slope >= 0.0 {
             hist.clear();
             d = g.iter().map(|x| -x).collect();
             slope = -g.iter().map(|x| x * x).sum::<f64>();
