@@ -40,8 +40,9 @@ use swarm_proto::RejectClass;
 const G_M_S2: f64 = 9.81;
 /// Largest number of trajectory segments of one command.
 pub const MAX_SEGMENTS: usize = 1000;
-/// Largest number of waypoints of one `fly_waypoints` command.
-pub const MAX_WAYPOINTS: usize = 1000;
+/// Largest number of waypoints of one `fly_waypoints` command (the rule
+/// every command satisfies, [`swarm_core::command_rules`]).
+pub use swarm_core::command_rules::MAX_WAYPOINTS;
 /// Largest number of laps of a circle or figure eight.
 pub const MAX_LAPS: f64 = 1000.0;
 /// Largest leader list of a formation command.

@@ -11,7 +11,8 @@ use crate::command_queue::{self, CommandQueue, Origin, Queued};
 use crate::rapid_response::RapidResponse;
 use crate::vehicle_onboard::TickOutput;
 use nalgebra::Vector3;
-use swarm_core::scenario::{EstimatorKind, MissionAction, Scenario, VehicleEntry};
+use swarm_core::command_rules;
+use swarm_core::scenario::{EstimatorKind, Scenario, VehicleEntry};
 use swarm_core::so3;
 use swarm_core::vehicle::MultirotorParams;
 use swarm_formation::mission::{FormationMission, FormationRequest};
@@ -45,8 +46,6 @@ const LANDED_SETTLE_S: f64 = 1.0;
 const LANDED_SPEED_M_S: f64 = 0.05;
 /// Descent speed of a landing the estimator's health forces, m/s.
 const HEALTH_LAND_SPEED_M_S: f64 = 0.4;
-/// Largest number of waypoints of one `fly_waypoints` command.
-const MAX_FLY_WAYPOINTS: usize = crate::command_limits::MAX_WAYPOINTS;
 /// Largest number of operator commands waiting for their `at_t`.
 pub const MAX_QUEUED_COMMANDS: usize = 1024;
 
@@ -131,279 +130,10 @@ pub struct Onboard {
     limits: CommandLimits,
 }
 
-/// A queued mission step as an operator command for this agent, with
-/// relative positions resolved against its start position.
+/// The mission's commands for this agent, relative positions resolved
+/// against its start ([`Scenario::commands_for`]), in time order.
 pub fn mission_commands(scenario: &Scenario, entry: &VehicleEntry) -> Vec<(f64, CommandKind)> {
-    let start = Vector3::from(entry.p);
-    let mut out: Vec<(f64, CommandKind)> = scenario
-        .mission
-        .iter()
-        .filter(|m| m.agents.includes(entry.id))
-        .filter_map(|m| agent_command(&m.action, &start).map(|c| (m.at_s, c)))
-        .collect();
-    out.sort_by(|a, b| a.0.total_cmp(&b.0));
-    out
-}
-
-/// `p` as an absolute position: an offset from `start` if `relative`.
-fn absolute(start: &Vector3<f64>, p: [f64; 3], relative: bool) -> [f64; 3] {
-    if relative {
-        (start + Vector3::from(p)).into()
-    } else {
-        p
-    }
-}
-
-/// The operator command of a mission action for an agent that started at
-/// `start`; `None` for the actions the launcher runs (CAPT dispatch,
-/// incidents, process control).
-fn agent_command(action: &MissionAction, start: &Vector3<f64>) -> Option<CommandKind> {
-    match action {
-        MissionAction::Capt { .. }
-        | MissionAction::Incident { .. }
-        | MissionAction::KillAgents { .. }
-        | MissionAction::StartAgents { .. } => None,
-        MissionAction::Formation { .. } => formation_command(action),
-        MissionAction::FlyWaypoints { .. } | MissionAction::RollPass { .. } => {
-            planned_command(action, start)
-        }
-        _ => flight_command(action, start),
-    }
-}
-
-fn formation_command(action: &MissionAction) -> Option<CommandKind> {
-    let MissionAction::Formation {
-        shape,
-        scale_m,
-        center_m,
-        yaw_rad,
-        aspect,
-        corner,
-        leaders,
-        path_to_m,
-        speed_m_s,
-    } = action
-    else {
-        return None;
-    };
-    Some(CommandKind::Formation {
-        shape: *shape,
-        scale_m: *scale_m,
-        center_m: *center_m,
-        yaw_rad: *yaw_rad,
-        aspect: *aspect,
-        corner: *corner,
-        leaders: leaders.clone(),
-        path_to_m: *path_to_m,
-        speed_m_s: *speed_m_s,
-    })
-}
-
-/// Take-off, land, hover, go-to and the periodic paths.
-fn flight_command(action: &MissionAction, start: &Vector3<f64>) -> Option<CommandKind> {
-    let abs = |p, relative| absolute(start, p, relative);
-    Some(match action {
-        MissionAction::Takeoff {
-            height_m,
-            duration_s,
-        } => CommandKind::Takeoff {
-            height_m: *height_m,
-            duration_s: *duration_s,
-        },
-        MissionAction::Land { duration_s } => CommandKind::Land {
-            duration_s: *duration_s,
-        },
-        MissionAction::Hover => CommandKind::Hover,
-        MissionAction::GoTo {
-            p,
-            yaw,
-            duration_s,
-            relative,
-        } => CommandKind::GoTo {
-            p: abs(*p, *relative),
-            yaw: *yaw,
-            duration_s: *duration_s,
-        },
-        MissionAction::Circle {
-            center_m,
-            radius_m,
-            period_s,
-            laps,
-            ramp_s,
-            relative,
-        } => CommandKind::Circle {
-            center: abs(*center_m, *relative),
-            radius_m: *radius_m,
-            period_s: *period_s,
-            laps: *laps,
-            ramp_s: *ramp_s,
-        },
-        MissionAction::FigureEight {
-            center_m,
-            size_m,
-            period_s,
-            laps,
-            ramp_s,
-            relative,
-        } => CommandKind::FigureEight {
-            center: abs(*center_m, *relative),
-            size_m: *size_m,
-            period_s: *period_s,
-            laps: *laps,
-            ramp_s: *ramp_s,
-        },
-        _ => return None,
-    })
-}
-
-/// The actions the agent plans onboard: min-snap waypoints and the roll pass.
-fn planned_command(action: &MissionAction, start: &Vector3<f64>) -> Option<CommandKind> {
-    let abs = |p, relative| absolute(start, p, relative);
-    Some(match action {
-        MissionAction::FlyWaypoints {
-            waypoints,
-            v_max_m_s,
-            a_max_m_s2,
-            max_thrust_fraction,
-            refine_times,
-            relative,
-        } => CommandKind::FlyWaypoints {
-            waypoints: waypoints
-                .iter()
-                .map(|w| CommandWaypoint {
-                    p_m: abs(w.p_m, *relative),
-                    yaw_rad: w.yaw_rad,
-                })
-                .collect(),
-            v_max_m_s: *v_max_m_s,
-            a_max_m_s2: *a_max_m_s2,
-            max_thrust_fraction: *max_thrust_fraction,
-            refine_times: *refine_times,
-        },
-        MissionAction::RollPass {
-            through_m,
-            speed_m_s,
-            roll_rad,
-            rise_s,
-            hold_s,
-            approach_s,
-            relative,
-        } => CommandKind::RollPass(RollPass {
-            through_m: abs(*through_m, *relative),
-            speed_m_s: *speed_m_s,
-            roll_rad: *roll_rad,
-            rise_s: *rise_s,
-            hold_s: *hold_s,
-            approach_s: *approach_s,
-        }),
-        _ => return None,
-    })
-}
-
-/// Reject commands with non-finite or out-of-range numbers.
-pub fn validate_command(cmd: &CommandKind) -> Result<(), String> {
-    let finite = |xs: &[f64]| xs.iter().all(|x| x.is_finite());
-    let positive = |name: &str, x: f64| {
-        if x.is_finite() && x > 0.0 {
-            Ok(())
-        } else {
-            Err(format!("{name} must be > 0, got {x}"))
-        }
-    };
-    match cmd {
-        CommandKind::Takeoff {
-            height_m,
-            duration_s,
-        } => {
-            positive("height_m", *height_m)?;
-            positive("duration_s", *duration_s)
-        }
-        CommandKind::Land { duration_s } => positive("duration_s", *duration_s),
-        CommandKind::Hover => Ok(()),
-        CommandKind::GoTo { p, yaw, duration_s } => {
-            if !finite(p) || !yaw.is_finite() {
-                return Err("go_to: p and yaw must be finite".into());
-            }
-            positive("duration_s", *duration_s)
-        }
-        CommandKind::FollowTrajectory { trajectory } => {
-            trajectory.validate().map_err(|e| e.to_string())
-        }
-        CommandKind::Circle {
-            center,
-            radius_m,
-            period_s,
-            laps,
-            ramp_s,
-        } => {
-            if !finite(center) {
-                return Err("circle: center must be finite".into());
-            }
-            positive("radius_m", *radius_m)?;
-            positive("period_s", *period_s)?;
-            positive("laps", *laps)?;
-            positive("ramp_s", *ramp_s)
-        }
-        CommandKind::FigureEight {
-            center,
-            size_m,
-            period_s,
-            laps,
-            ramp_s,
-        } => {
-            if !finite(center) || !finite(size_m) {
-                return Err("figure_eight: center and size_m must be finite".into());
-            }
-            positive("period_s", *period_s)?;
-            positive("laps", *laps)?;
-            positive("ramp_s", *ramp_s)
-        }
-        CommandKind::FlyWaypoints {
-            waypoints,
-            v_max_m_s,
-            a_max_m_s2,
-            max_thrust_fraction,
-            refine_times: _,
-        } => {
-            if waypoints.is_empty() || waypoints.len() > MAX_FLY_WAYPOINTS {
-                return Err(format!(
-                    "fly_waypoints: 1..={MAX_FLY_WAYPOINTS} waypoints, got {}",
-                    waypoints.len()
-                ));
-            }
-            if !waypoints
-                .iter()
-                .all(|w| finite(&w.p_m) && w.yaw_rad.is_none_or(f64::is_finite))
-            {
-                return Err("fly_waypoints: waypoints must be finite".into());
-            }
-            positive("v_max_m_s", *v_max_m_s)?;
-            positive("a_max_m_s2", *a_max_m_s2)?;
-            match max_thrust_fraction {
-                Some(f) if !(*f > 0.0 && *f <= 1.0) => {
-                    Err(format!("max_thrust_fraction must be in (0, 1], got {f}"))
-                }
-                _ => Ok(()),
-            }
-        }
-        CommandKind::Formation { .. } => match formation_request(cmd) {
-            Some(req) => FormationMission::validate(&req),
-            None => Err("formation: not a formation command".into()),
-        },
-        CommandKind::RollPass(r) => {
-            if !finite(&r.through_m) || !r.roll_rad.is_finite() {
-                return Err("roll_pass: through_m and roll_rad must be finite".into());
-            }
-            positive("speed_m_s", r.speed_m_s)?;
-            positive("rise_s", r.rise_s)?;
-            positive("approach_s", r.approach_s)?;
-            if r.hold_s.is_finite() && r.hold_s >= 0.0 {
-                Ok(())
-            } else {
-                Err(format!("hold_s must be >= 0, got {}", r.hold_s))
-            }
-        }
-    }
+    scenario.commands_for(entry)
 }
 
 /// The formation fields of a [`CommandKind::Formation`].
@@ -542,7 +272,7 @@ impl Onboard {
 
     /// Queue an operator command (`at_t` in simulation time; `None` = next
     /// tick) once it passed the physical limits ([`crate::command_limits`],
-    /// from where the vehicle is now) and [`validate_command`]; a refused
+    /// from where the vehicle is now) and [`command_rules::validate`]; a refused
     /// command changes nothing.
     pub fn command(&mut self, at_t: Option<f64>, cmd: CommandKind) -> Result<(), Refusal> {
         let from: [f64; 3] = self.here().0.into();
@@ -551,7 +281,7 @@ impl Onboard {
             .check_at(at_t)
             .and_then(|()| self.limits.check(&cmd, from))
             .and_then(|()| {
-                validate_command(&cmd).map_err(|e| Refusal::new(RejectClass::OutOfRange, e))
+                command_rules::validate(&cmd).map_err(|e| Refusal::new(RejectClass::OutOfRange, e))
             })
             .and_then(|()| {
                 if self.queue.len() >= MAX_QUEUED_COMMANDS {

@@ -8,9 +8,10 @@ mod common;
 
 use common::{fly_on_truth, scenario, vehicle, Tick};
 use nalgebra::Vector3;
-use swarm_core::scenario::{MissionAction, Scenario};
+use swarm_core::scenario::{AgentAction, MissionAction, Scenario};
 use swarm_core::so3;
 use swarm_multirotor::planning::roll_pass::min_roll_for_slot;
+use swarm_proto::operator::CommandKind;
 
 /// The run's log and its number of contacts with the world boxes.
 fn fly(sc: &Scenario) -> (Vec<Tick>, usize) {
@@ -118,8 +119,12 @@ fn window_scenario_on_true_state_rolls_through_the_slot_without_contact() {
 fn the_same_pass_without_rolling_hits_the_wall() {
     let mut sc = scenario("window");
     for m in &mut sc.mission {
-        if let MissionAction::RollPass { roll_rad, .. } = &mut m.action {
-            *roll_rad = 0.0;
+        if let MissionAction::Agent(AgentAction {
+            command: CommandKind::RollPass(r),
+            ..
+        }) = &mut m.action
+        {
+            r.roll_rad = 0.0;
         }
     }
     let (_, contacts) = fly(&sc);

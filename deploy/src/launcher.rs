@@ -10,7 +10,7 @@ use anyhow::{anyhow, bail, Context, Result};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-use swarm_core::scenario::{MissionAction, Scenario};
+use swarm_core::scenario::{LauncherStep, Scenario};
 use swarm_net::NetArgs;
 use swarm_proto::keys::Keys;
 use swarm_proto::plant::{Clock, PlantReport};
@@ -180,8 +180,8 @@ fn capt_steps(scenario: &Scenario) -> Vec<(f64, DispatchRequest)> {
     let mut steps: Vec<(f64, DispatchRequest)> = scenario
         .mission
         .iter()
-        .filter_map(|m| match &m.action {
-            MissionAction::Capt {
+        .filter_map(|m| match m.action.launcher()? {
+            LauncherStep::Capt {
                 goals_m,
                 radius_m,
                 v_max_m_s,
@@ -209,10 +209,10 @@ fn proc_steps(scenario: &Scenario) -> Vec<(f64, ProcStep)> {
     scenario
         .mission
         .iter()
-        .filter_map(|m| match &m.action {
-            MissionAction::KillAgents { ids } => Some((m.at_s, ProcStep::Kill(ids.clone()))),
-            MissionAction::StartAgents { ids } => Some((m.at_s, ProcStep::Start(ids.clone()))),
-            MissionAction::Incident {
+        .filter_map(|m| match m.action.launcher()? {
+            LauncherStep::KillAgents { ids } => Some((m.at_s, ProcStep::Kill(ids.clone()))),
+            LauncherStep::StartAgents { ids } => Some((m.at_s, ProcStep::Start(ids.clone()))),
+            LauncherStep::Incident {
                 p_m,
                 standoff_m,
                 altitude_m,

@@ -431,12 +431,12 @@ pub mod formation {
     /// The `formation` steps of a scenario, in time order, read from the
     /// file's own numbers (shape, centre, scale, yaw, aspect, corner).
     pub fn commanded(sc: &crate::commanded::Scenario) -> Vec<CommandedFormation> {
-        use swarm_core::scenario::MissionAction;
+        use swarm_proto::operator::CommandKind;
         let mut v: Vec<CommandedFormation> = sc
             .mission
             .iter()
-            .filter_map(|s| match &s.action {
-                MissionAction::Formation {
+            .filter_map(|s| match &s.action.agent()?.command {
+                CommandKind::Formation {
                     shape,
                     scale_m,
                     center_m,
@@ -539,7 +539,8 @@ pub mod commanded {
     use anyhow::{anyhow, Result};
     use std::f64::consts::TAU;
     use std::path::Path;
-    pub use swarm_core::scenario::{MissionAction, MissionStep, Scenario};
+    pub use swarm_core::scenario::{MissionStep, Scenario};
+    pub use swarm_proto::operator::CommandKind;
 
     /// Load a scenario file the way the launcher does.
     pub fn load(path: &Path) -> Result<Scenario> {
@@ -573,15 +574,27 @@ pub mod commanded {
         v
     }
 
-    /// The first step for agent `id` whose action passes `which`.
-    pub fn step(
-        sc: &Scenario,
-        id: u32,
-        which: impl Fn(&MissionAction) -> bool,
-    ) -> Result<&MissionStep> {
+    /// An agent action of the scenario file, as the file writes it
+    /// (positions relative to the start if `relative`).
+    #[derive(Debug, Clone, PartialEq)]
+    pub struct AgentStep {
+        pub at_s: f64,
+        pub command: CommandKind,
+        pub relative: bool,
+    }
+
+    /// The first agent action for agent `id` whose command passes `which`.
+    pub fn step(sc: &Scenario, id: u32, which: impl Fn(&CommandKind) -> bool) -> Result<AgentStep> {
         steps(sc, id)
             .into_iter()
-            .find(|s| which(&s.action))
+            .find_map(|s| {
+                let a = s.action.agent().filter(|a| which(&a.command))?;
+                Some(AgentStep {
+                    at_s: s.at_s,
+                    command: a.command.clone(),
+                    relative: a.relative,
+                })
+            })
             .ok_or_else(|| anyhow!("scenario {}: no such step for agent {id}", sc.name))
     }
 
@@ -594,15 +607,18 @@ pub mod commanded {
         let s0 = start(sc, id)?;
         let mut p = Some(s0);
         for s in steps(sc, id).into_iter().filter(|s| s.at_s < t) {
-            p = match &s.action {
-                MissionAction::Takeoff { height_m, .. } => p.map(|q| [q[0], q[1], q[2] + height_m]),
-                MissionAction::GoTo { p: g, relative, .. } => Some(resolve(s0, *g, *relative)),
-                MissionAction::Hover => p,
-                MissionAction::FlyWaypoints {
-                    waypoints,
-                    relative,
-                    ..
-                } => waypoints.last().map(|w| resolve(s0, w.p_m, *relative)),
+            let Some(a) = s.action.agent() else {
+                p = None;
+                continue;
+            };
+            let relative = a.relative;
+            p = match &a.command {
+                CommandKind::Takeoff { height_m, .. } => p.map(|q| [q[0], q[1], q[2] + height_m]),
+                CommandKind::GoTo { p: g, .. } => Some(resolve(s0, *g, relative)),
+                CommandKind::Hover => p,
+                CommandKind::FlyWaypoints { waypoints, .. } => {
+                    waypoints.last().map(|w| resolve(s0, w.p_m, relative))
+                }
                 _ => None,
             };
         }
@@ -687,19 +703,18 @@ pub mod commanded {
         tel: &super::Telemetry,
         id: u32,
     ) -> Result<(CircleCheck, f64, (f64, f64))> {
-        let st = step(sc, id, |a| matches!(a, MissionAction::Circle { .. }))?;
-        let MissionAction::Circle {
-            center_m,
+        let st = step(sc, id, |c| matches!(c, CommandKind::Circle { .. }))?;
+        let CommandKind::Circle {
+            center,
             radius_m,
             period_s,
             laps,
             ramp_s,
-            relative,
-        } = st.action
+        } = st.command
         else {
             unreachable!("step() returned a circle step")
         };
-        let c = resolve(start(sc, id)?, center_m, relative);
+        let c = resolve(start(sc, id)?, center, st.relative);
         let window = (st.at_s + ramp_s + 1.0, st.at_s + laps * period_s);
         let k = circle(
             &tel.window(id, window, Some("track")),

@@ -4,7 +4,7 @@
 
 use std::process::Command;
 use std::time::{Duration, Instant};
-use swarm_tests::commanded::{self, MissionAction};
+use swarm_tests::commanded::{self, CommandKind};
 use swarm_tests::*;
 
 fn f(v: &serde_json::Value) -> f64 {
@@ -51,20 +51,19 @@ fn four_agents_take_off_fly_the_figure_and_land() {
     let tel = run.telemetry().unwrap();
     for id in 0..4 {
         let st =
-            commanded::step(&sc, id, |a| matches!(a, MissionAction::FigureEight { .. })).unwrap();
-        let MissionAction::FigureEight {
-            center_m,
+            commanded::step(&sc, id, |c| matches!(c, CommandKind::FigureEight { .. })).unwrap();
+        let CommandKind::FigureEight {
+            center,
             size_m,
             period_s,
             laps,
             ramp_s,
-            relative,
-        } = st.action
+        } = st.command
         else {
             unreachable!()
         };
         let start = commanded::start(&sc, id).unwrap();
-        let c = commanded::resolve(start, center_m, relative);
+        let c = commanded::resolve(start, center, st.relative);
         // the whole eight (the ramps keep the path on the curve)
         let t_end = st.at_s + laps * period_s + ramp_s;
         let rows = tel.window(id, (st.at_s, t_end), Some("track"));
@@ -79,11 +78,11 @@ fn four_agents_take_off_fly_the_figure_and_land() {
         e.within(0.02, 200)
             .unwrap_or_else(|m| panic!("agent {id}: {m}"));
         // back over the start: the go_to's point, from its end to the landing
-        let go = commanded::step(&sc, id, |a| matches!(a, MissionAction::GoTo { .. })).unwrap();
-        let MissionAction::GoTo { duration_s, .. } = go.action else {
+        let go = commanded::step(&sc, id, |c| matches!(c, CommandKind::GoTo { .. })).unwrap();
+        let CommandKind::GoTo { duration_s, .. } = go.command else {
             unreachable!()
         };
-        let land = commanded::step(&sc, id, |a| matches!(a, MissionAction::Land { .. })).unwrap();
+        let land = commanded::step(&sc, id, |c| matches!(c, CommandKind::Land { .. })).unwrap();
         let t0 = go.at_s + duration_s;
         let p = commanded::rest_point(&sc, id, t0)
             .unwrap()

@@ -2,7 +2,7 @@
 //! real plant and agent processes, sensor faults injected by the plant from
 //! the scenario's `[faults]` table.
 
-use swarm_tests::commanded::{self, MissionAction};
+use swarm_tests::commanded::{self, CommandKind};
 use swarm_tests::*;
 
 fn f(v: &serde_json::Value) -> f64 {
@@ -142,8 +142,8 @@ fn mocap_dropout_in_hover_is_bounded_and_recovers() {
     // motion capture (before the dropout) within the hover bound (5 mm)
     let sc = commanded::load(&shipped("mocap-dropout")).unwrap();
     let dropout = sc.faults.dropouts.first().expect("a dropout");
-    let takeoff = commanded::step(&sc, 0, |a| matches!(a, MissionAction::Takeoff { .. })).unwrap();
-    let MissionAction::Takeoff { duration_s, .. } = takeoff.action else {
+    let takeoff = commanded::step(&sc, 0, |c| matches!(c, CommandKind::Takeoff { .. })).unwrap();
+    let CommandKind::Takeoff { duration_s, .. } = takeoff.command else {
         unreachable!()
     };
     let p = commanded::rest_point(&sc, 0, dropout.start_s)

@@ -1,7 +1,7 @@
 //! End-to-end aggressive flights (real processes over a private Zenoh
 //! router): the minimum-snap scenario and the recovery scenario.
 
-use swarm_tests::commanded::{self, MissionAction};
+use swarm_tests::commanded::{self, CommandKind};
 use swarm_tests::*;
 
 fn f(v: &serde_json::Value) -> f64 {
@@ -39,20 +39,15 @@ fn minsnap_on_the_default_estimator_tracks_within_1_cm() {
     // The flown path against the scenario file's waypoints (not the
     // agent's plan): each passed, in order, within the tracking bound.
     let sc = commanded::load(&shipped("minsnap")).unwrap();
-    let st = commanded::step(&sc, 0, |a| matches!(a, MissionAction::FlyWaypoints { .. })).unwrap();
+    let st = commanded::step(&sc, 0, |c| matches!(c, CommandKind::FlyWaypoints { .. })).unwrap();
     assert_eq!(st.at_s, MINSNAP_FLY_AT_S);
-    let MissionAction::FlyWaypoints {
-        waypoints,
-        relative,
-        ..
-    } = &st.action
-    else {
+    let CommandKind::FlyWaypoints { waypoints, .. } = &st.command else {
         unreachable!()
     };
     let start = commanded::start(&sc, 0).unwrap();
     let wps: Vec<[f64; 3]> = waypoints
         .iter()
-        .map(|w| commanded::resolve(start, w.p_m, *relative))
+        .map(|w| commanded::resolve(start, w.p_m, st.relative))
         .collect();
     let rows = tel.window(0, (st.at_s, f64::INFINITY), Some("track"));
     let passes = commanded::waypoints(&rows, &wps, st.at_s);
@@ -66,7 +61,7 @@ fn minsnap_on_the_default_estimator_tracks_within_1_cm() {
     }
     commanded::waypoints_within(&passes, 0.01).unwrap();
     // then at rest at the last waypoint until the landing (hover bound, 5 mm)
-    let land = commanded::step(&sc, 0, |a| matches!(a, MissionAction::Land { .. })).unwrap();
+    let land = commanded::step(&sc, 0, |c| matches!(c, CommandKind::Land { .. })).unwrap();
     let rest = commanded::rest_point(&sc, 0, land.at_s)
         .unwrap()
         .expect("a rest point");

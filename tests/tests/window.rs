@@ -5,7 +5,7 @@
 
 use swarm_core::so3;
 use swarm_core::vehicle::VehicleSpec;
-use swarm_tests::commanded::{self, MissionAction};
+use swarm_tests::commanded::{self, CommandKind};
 use swarm_tests::*;
 
 /// The wall of `window.toml`: x range, slot half width (y) and z range, m.
@@ -85,16 +85,15 @@ fn window_is_passed_rolled_to_90_degrees_without_contact_and_ends_in_hover() {
     // height must fit in the slot's half width, so the centre may be off
     // it by at most that margin.
     let sc = commanded::load(&shipped("window")).unwrap();
-    let st = commanded::step(&sc, 0, |a| matches!(a, MissionAction::RollPass { .. })).unwrap();
-    let MissionAction::RollPass {
-        through_m,
-        relative,
-        ..
-    } = st.action
-    else {
+    let st = commanded::step(&sc, 0, |c| matches!(c, CommandKind::RollPass(_))).unwrap();
+    let CommandKind::RollPass(roll) = st.command else {
         unreachable!()
     };
-    let through = commanded::resolve(commanded::start(&sc, 0).unwrap(), through_m, relative);
+    let through = commanded::resolve(
+        commanded::start(&sc, 0).unwrap(),
+        roll.through_m,
+        st.relative,
+    );
     let rows = tel.window(0, (st.at_s, f64::INFINITY), None);
     let (d, t) = commanded::closest_approach(&rows, through, st.at_s).expect("rows");
     let margin = SLOT_HALF_W_M - half[2];

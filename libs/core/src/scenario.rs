@@ -21,9 +21,12 @@
 //!
 //! The full reference is `docs/SCENARIOS.md`.
 
+use crate::command_rules;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-use swarm_proto::operator::FormationShape;
+use swarm_proto::operator::CommandKind;
+
+pub use crate::mission::{AgentAction, AgentSelector, LauncherStep, MissionAction, MissionStep};
 
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
@@ -495,166 +498,6 @@ pub struct VehicleGroup {
     pub estimator: EstimatorKind,
 }
 
-/// Which agents a mission step addresses: `"all"` or a list of ids.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-#[serde(untagged)]
-pub enum AgentSelector {
-    Named(String),
-    Ids(Vec<u32>),
-}
-
-impl Default for AgentSelector {
-    fn default() -> Self {
-        AgentSelector::Named("all".into())
-    }
-}
-
-/// A mission action; positions are absolute unless `relative` is true, in
-/// which case they are offsets from each agent's initial position.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
-pub enum MissionAction {
-    Takeoff {
-        height_m: f64,
-        duration_s: f64,
-    },
-    Land {
-        duration_s: f64,
-    },
-    Hover,
-    GoTo {
-        p: [f64; 3],
-        #[serde(default)]
-        yaw: f64,
-        duration_s: f64,
-        #[serde(default)]
-        relative: bool,
-    },
-    /// A horizontal circle (`center_m` relative to the agent start if
-    /// `relative`), entered with a smooth speed ramp.
-    Circle {
-        center_m: [f64; 3],
-        radius_m: f64,
-        period_s: f64,
-        laps: f64,
-        #[serde(default = "default_ramp")]
-        ramp_s: f64,
-        #[serde(default)]
-        relative: bool,
-    },
-    /// A figure eight (Lissajous 1:2) of half-widths `size_m` about `center_m`.
-    FigureEight {
-        center_m: [f64; 3],
-        size_m: [f64; 2],
-        period_s: f64,
-        laps: f64,
-        #[serde(default = "default_ramp")]
-        ramp_s: f64,
-        #[serde(default)]
-        relative: bool,
-    },
-    /// Executed by the launcher, not by the agents: at `at_s` it reads the
-    /// live agents' states, asks the coordinator's CAPT service to assign
-    /// them to `goals_m` (absolute, m) and sends each its synchronised
-    /// straight line, starting `lead_s` seconds of simulation time later.
-    /// `agents` is ignored: every live multirotor agent in `hover` or `track` mode takes part.
-    Capt {
-        goals_m: Vec<[f64; 3]>,
-        /// Robot radius `R` of the CAPT separation guarantee, m.
-        radius_m: f64,
-        /// Speed limit, m/s (the coordinator's default without it).
-        #[serde(default)]
-        v_max_m_s: Option<f64>,
-        /// Simulation time between the query and the common start, s.
-        #[serde(default = "default_capt_lead")]
-        lead_s: f64,
-    },
-    /// A minimum-snap trajectory from the current reference point through
-    /// `waypoints`, with speed/acceleration (and optionally thrust) bounds.
-    FlyWaypoints {
-        waypoints: Vec<MissionWaypoint>,
-        v_max_m_s: f64,
-        a_max_m_s2: f64,
-        /// Collective-thrust bound as a fraction of the vehicle's maximum.
-        #[serde(default)]
-        max_thrust_fraction: Option<f64>,
-        #[serde(default)]
-        refine_times: bool,
-        #[serde(default)]
-        relative: bool,
-    },
-    /// Fly in formation (sent to the agents as the operator
-    /// command of the same name). `leaders` carry the absolute reference:
-    /// `center_m`, or the straight path from `center_m` to `path_to_m` at
-    /// `speed_m_s`. `agents` selects who receives the step.
-    Formation {
-        shape: FormationShape,
-        /// Size of the shape, m.
-        scale_m: f64,
-        center_m: [f64; 3],
-        #[serde(default)]
-        yaw_rad: f64,
-        /// Ellipse and rounded rectangle: y semi-axis (half side) over x.
-        #[serde(default = "default_aspect")]
-        aspect: f64,
-        /// Rounded rectangle: corner radius over `scale_m`.
-        #[serde(default)]
-        corner: f64,
-        #[serde(default)]
-        leaders: Vec<u32>,
-        #[serde(default)]
-        path_to_m: Option<[f64; 3]>,
-        #[serde(default = "default_formation_speed")]
-        speed_m_s: f64,
-    },
-    /// Executed by the launcher: SIGKILL the agent processes `ids` (their
-    /// exit does not count as a run failure). `agents` is ignored.
-    KillAgents {
-        ids: Vec<u32>,
-    },
-    /// Executed by the launcher: start the agent processes `ids` (vehicles
-    /// with `spawn = false`, or killed ones). `agents` is ignored.
-    StartAgents {
-        ids: Vec<u32>,
-    },
-    /// Executed by the launcher: an operator's incident report at `p_m`
-    /// (rapid response). The building is the world box nearest to `p_m`;
-    /// the swarm takes positions `standoff_m` from its walls at
-    /// `altitude_m` (by the coordinator's CAPT when it is up, else on the
-    /// local rules). `agents` is ignored.
-    Incident {
-        p_m: [f64; 3],
-        standoff_m: f64,
-        altitude_m: f64,
-        /// Robot radius for the CAPT separation guarantee, m.
-        #[serde(default = "default_incident_radius")]
-        radius_m: f64,
-    },
-    /// Pass a slot by rolling to `roll_rad` (approach trajectory, planned
-    /// attitude segment, recovery to hover); see the agent's
-    /// `planning::roll_pass`.
-    RollPass {
-        /// Point passed at the middle of the hold, m (offset from the start if `relative`).
-        through_m: [f64; 3],
-        /// Horizontal speed there, m/s.
-        speed_m_s: f64,
-        /// Planned roll about the direction of travel, rad.
-        roll_rad: f64,
-        /// Roll-up (and roll-down) duration, s.
-        rise_s: f64,
-        /// Duration at `roll_rad`, s.
-        hold_s: f64,
-        /// Approach trajectory duration, s.
-        approach_s: f64,
-        #[serde(default)]
-        relative: bool,
-    },
-}
-
-fn default_incident_radius() -> f64 {
-    0.15
-}
-
 impl WorldConfig {
     /// The box nearest to `p` (Euclidean distance to the box; 0 inside).
     pub fn nearest_box(&self, p: [f64; 3]) -> Option<&WorldBox> {
@@ -668,47 +511,6 @@ impl WorldConfig {
         };
         self.boxes.iter().min_by(|a, b| dist(a).total_cmp(&dist(b)))
     }
-}
-
-fn default_aspect() -> f64 {
-    0.5
-}
-
-fn default_formation_speed() -> f64 {
-    1.0
-}
-
-fn default_ramp() -> f64 {
-    1.0
-}
-
-fn default_capt_lead() -> f64 {
-    1.0
-}
-
-/// One waypoint of [`MissionAction::FlyWaypoints`].
-#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct MissionWaypoint {
-    /// Position, m (offset from the agent's start if the action is `relative`).
-    pub p_m: [f64; 3],
-    /// Yaw, rad; absent leaves the yaw free here.
-    #[serde(default)]
-    pub yaw_rad: Option<f64>,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct MissionStep {
-    /// Simulation time of the step, s.
-    pub at_s: f64,
-    #[serde(default = "all_agents")]
-    pub agents: AgentSelector,
-    pub action: MissionAction,
-}
-
-fn all_agents() -> AgentSelector {
-    AgentSelector::default()
 }
 
 /// A whole scenario file.
@@ -1050,38 +852,74 @@ impl Scenario {
         Ok(())
     }
 
-    /// Mission step `i`; `ids` are the scenario's vehicle ids.
+    /// Mission step `i`; `ids` are the scenario's vehicle ids. An agent
+    /// action must pass the agents' own check ([`command_rules::validate`]).
     fn check_step(&self, i: usize, m: &MissionStep, ids: &[u32]) -> Result<(), String> {
         if !(m.at_s.is_finite() && m.at_s >= 0.0) {
             return Err(format!("mission[{i}].at_s must be >= 0"));
         }
-        if let MissionAction::Capt {
-            goals_m,
-            radius_m,
-            v_max_m_s,
-            lead_s,
-        } = &m.action
-        {
-            if goals_m.iter().flatten().any(|x| !x.is_finite()) {
-                return Err(format!("mission[{i}] (capt): goals_m must be finite"));
-            }
-            if !(radius_m.is_finite() && *radius_m > 0.0) {
-                return Err(format!("mission[{i}] (capt): radius_m must be > 0"));
-            }
-            if v_max_m_s.is_some_and(|v| !(v.is_finite() && v > 0.0)) {
-                return Err(format!("mission[{i}] (capt): v_max_m_s must be > 0"));
-            }
-            if !(lead_s.is_finite() && *lead_s > 0.0) {
-                return Err(format!("mission[{i}] (capt): lead_s must be > 0"));
+        match &m.action {
+            MissionAction::Launcher(step) => self.check_launcher_step(i, step, ids)?,
+            MissionAction::Agent(a) => {
+                command_rules::validate(&a.command)
+                    .map_err(|e| format!("mission[{i}] ({}): {e}", a.type_name()))?;
+                if let CommandKind::Formation { leaders, .. } = &a.command {
+                    if let Some(x) = leaders.iter().find(|x| !ids.contains(x)) {
+                        return Err(format!(
+                            "mission[{i}] (formation): leader {x} is not a vehicle"
+                        ));
+                    }
+                }
             }
         }
-        match &m.action {
-            MissionAction::KillAgents { ids: list } | MissionAction::StartAgents { ids: list } => {
+        if let AgentSelector::Named(s) = &m.agents {
+            if s != "all" {
+                return Err(format!(
+                    "mission[{i}].agents must be \"all\" or a list of ids"
+                ));
+            }
+        }
+        if let AgentSelector::Ids(list) = &m.agents {
+            if let Some(x) = list.iter().find(|x| !ids.contains(x)) {
+                return Err(format!("mission[{i}].agents names unknown vehicle {x}"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Launcher step `step` of mission step `i`.
+    fn check_launcher_step(
+        &self,
+        i: usize,
+        step: &LauncherStep,
+        ids: &[u32],
+    ) -> Result<(), String> {
+        match step {
+            LauncherStep::Capt {
+                goals_m,
+                radius_m,
+                v_max_m_s,
+                lead_s,
+            } => {
+                if goals_m.iter().flatten().any(|x| !x.is_finite()) {
+                    return Err(format!("mission[{i}] (capt): goals_m must be finite"));
+                }
+                if !(radius_m.is_finite() && *radius_m > 0.0) {
+                    return Err(format!("mission[{i}] (capt): radius_m must be > 0"));
+                }
+                if v_max_m_s.is_some_and(|v| !(v.is_finite() && v > 0.0)) {
+                    return Err(format!("mission[{i}] (capt): v_max_m_s must be > 0"));
+                }
+                if !(lead_s.is_finite() && *lead_s > 0.0) {
+                    return Err(format!("mission[{i}] (capt): lead_s must be > 0"));
+                }
+            }
+            LauncherStep::KillAgents { ids: list } | LauncherStep::StartAgents { ids: list } => {
                 if let Some(x) = list.iter().find(|x| !ids.contains(x)) {
                     return Err(format!("mission[{i}] names unknown vehicle {x}"));
                 }
             }
-            MissionAction::Incident {
+            LauncherStep::Incident {
                 p_m,
                 standoff_m,
                 altitude_m,
@@ -1103,64 +941,23 @@ impl Scenario {
                     return Err(format!("mission[{i}] (incident): {e}"));
                 }
             }
-            MissionAction::Formation {
-                scale_m,
-                center_m,
-                yaw_rad,
-                aspect,
-                leaders,
-                path_to_m,
-                speed_m_s,
-                ..
-            } => {
-                let finite = center_m
-                    .iter()
-                    .chain(path_to_m.iter().flatten())
-                    .all(|x| x.is_finite());
-                if !(finite && yaw_rad.is_finite()) {
-                    return Err(format!(
-                        "mission[{i}] (formation): center_m, path_to_m and yaw_rad must be finite"
-                    ));
-                }
-                for (name, x) in [
-                    ("scale_m", *scale_m),
-                    ("aspect", *aspect),
-                    ("speed_m_s", *speed_m_s),
-                ] {
-                    if !(x.is_finite() && x > 0.0) {
-                        return Err(format!("mission[{i}] (formation): {name} must be > 0"));
-                    }
-                }
-                if let Some(x) = leaders.iter().find(|x| !ids.contains(x)) {
-                    return Err(format!(
-                        "mission[{i}] (formation): leader {x} is not a vehicle"
-                    ));
-                }
-            }
-            _ => {}
-        }
-        if let AgentSelector::Named(s) = &m.agents {
-            if s != "all" {
-                return Err(format!(
-                    "mission[{i}].agents must be \"all\" or a list of ids"
-                ));
-            }
-        }
-        if let AgentSelector::Ids(list) = &m.agents {
-            if let Some(x) = list.iter().find(|x| !ids.contains(x)) {
-                return Err(format!("mission[{i}].agents names unknown vehicle {x}"));
-            }
         }
         Ok(())
     }
-}
 
-impl AgentSelector {
-    pub fn includes(&self, id: u32) -> bool {
-        match self {
-            AgentSelector::Named(_) => true,
-            AgentSelector::Ids(v) => v.contains(&id),
-        }
+    /// The mission's agent actions addressed to `entry`, as the operator
+    /// commands it queues, relative positions resolved against its start
+    /// ([`AgentAction::command_from`]), in time order (steps of equal
+    /// `at_s` in file order).
+    pub fn commands_for(&self, entry: &VehicleEntry) -> Vec<(f64, CommandKind)> {
+        let mut out: Vec<(f64, CommandKind)> = self
+            .mission
+            .iter()
+            .filter(|m| m.agents.includes(entry.id))
+            .filter_map(|m| m.action.agent().map(|a| (m.at_s, a.command_from(entry.p))))
+            .collect();
+        out.sort_by(|a, b| a.0.total_cmp(&b.0));
+        out
     }
 }
 

@@ -138,7 +138,8 @@ impl FormationMission {
         self.neighbours_used
     }
 
-    /// Check a request without applying it.
+    /// Check a request without applying it: the operator command's rules
+    /// ([`swarm_core::command_rules::formation`]).
     pub fn validate(req: &FormationRequest) -> Result<(), String> {
         let f = Formation::new(
             Shape::named(req.shape, req.aspect, req.corner),
@@ -146,16 +147,7 @@ impl FormationMission {
             req.scale_m,
             req.yaw_rad,
         );
-        f.validate().map_err(|e| e.to_string())?;
-        if let Some(to) = req.path_to_m {
-            if !to.iter().all(|x| x.is_finite()) {
-                return Err("formation: path_to_m must be finite".into());
-            }
-        }
-        if !(req.speed_m_s.is_finite() && req.speed_m_s > 0.0) {
-            return Err("formation: speed_m_s must be > 0".into());
-        }
-        Ok(())
+        swarm_core::command_rules::formation(&f, req.path_to_m, req.speed_m_s)
     }
 
     /// Apply a formation request at time `t`. A non-empty `leaders` sets
