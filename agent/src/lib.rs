@@ -12,6 +12,7 @@
 pub mod command_limits;
 pub mod command_queue;
 pub mod ground_onboard;
+pub mod mission;
 #[cfg(feature = "runtime")]
 pub mod node;
 pub mod onboard;

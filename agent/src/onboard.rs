@@ -8,6 +8,7 @@
 
 use crate::command_limits::CommandLimits;
 use crate::command_queue::{self, CommandQueue, Origin, Queued};
+use crate::mission::{self, Built, NotBuilt, Planned, ReferenceContext};
 use crate::rapid_response::RapidResponse;
 use crate::vehicle_onboard::TickOutput;
 use nalgebra::Vector3;
@@ -23,20 +24,18 @@ use swarm_multirotor::control::{
 use swarm_multirotor::estimation::mocap::MocapEstimator;
 use swarm_multirotor::estimation::onboard_ukf::UkfEstimator;
 use swarm_multirotor::estimation::{FilterStats, Health};
-use swarm_multirotor::planning::fly::{plan_from_reference, FlyOptions};
-use swarm_multirotor::planning::roll_pass::{plan_roll_pass, AttitudeSegment};
-use swarm_multirotor::reference::{Periodic, Reference};
+use swarm_multirotor::reference::{Reference, RollTransition, Setpoint, Slot};
 use swarm_proto::agent_state::AgentState;
 use swarm_proto::agent_to_plant::{ActuatorCommand, Telemetry};
 use swarm_proto::operator::{CommandKind, CommandWaypoint, RollPass};
 use swarm_proto::plant_to_agent::SensorFrame;
 use swarm_proto::plausible::Refusal;
-use swarm_proto::trajectory::{FlatOutputs, Trajectory};
+use swarm_proto::trajectory::FlatOutputs;
 use swarm_proto::{RejectClass, SCHEMA_VERSION};
 
 /// Height below the ground the landing trajectory aims at, m, so that the
 /// vehicle settles on the ground with a small downward push.
-const LAND_TARGET_BELOW_GROUND_M: f64 = 0.05;
+pub(crate) const LAND_TARGET_BELOW_GROUND_M: f64 = 0.05;
 /// Below this estimated height after a landing the rotors are stopped, m.
 const LANDED_HEIGHT_M: f64 = 0.03;
 /// After the landing trajectory has ended, a vehicle whose estimated
@@ -123,9 +122,6 @@ pub struct Onboard {
     rejected_commands: u64,
     formation: FormationMission,
     rapid: RapidResponse,
-    /// The attitude segment of a roll pass whose approach is being flown
-    /// (or, in [`Mode::Attitude`], the segment being flown).
-    manoeuvre: Option<AttitudeSegment>,
     /// Physical limits every operator command is checked against.
     limits: CommandLimits,
 }
@@ -229,7 +225,6 @@ impl Onboard {
             rejected_commands: 0,
             formation: FormationMission::new(entry.id, formation_config(scenario)?)?,
             rapid: RapidResponse::default(),
-            manoeuvre: None,
             limits: CommandLimits::new(scenario, Some(&params)),
             params,
         })
@@ -540,227 +535,113 @@ impl Onboard {
         }
     }
 
+    /// Make `cmd` the reference: the mission layer ([`crate::mission`])
+    /// builds it from where the vehicle is asked to be now; a command that
+    /// builds nothing keeps the current reference.
     fn apply(&mut self, cmd: CommandKind, t: f64) {
-        let airborne = self.mode != Mode::Landed;
         if self.mode == Mode::Formation && !matches!(cmd, CommandKind::Formation { .. }) {
             self.formation.stop();
         }
-        let (p0, yaw0) = self.anchor(t);
-        match cmd {
-            CommandKind::Takeoff {
-                height_m,
-                duration_s,
-            } => {
-                if airborne {
-                    tracing::warn!(id = self.id, "takeoff ignored: already airborne");
-                    return;
-                }
-                let (p, yaw) = self.here();
-                let target = p + Vector3::new(0.0, 0.0, height_m);
-                self.reference =
-                    Reference::Trajectory(Trajectory::line(t, p, target, yaw, duration_s));
-                // the rotors are stopped on the ground: restart the motor model from rest
-                self.supervisor.motor_lag().reset([0.0; 4]);
-                self.mode = Mode::Takeoff;
-            }
-            CommandKind::Land { duration_s } => {
-                if !airborne {
-                    return;
-                }
-                let target = Vector3::new(p0.x, p0.y, -LAND_TARGET_BELOW_GROUND_M);
-                self.reference =
-                    Reference::Trajectory(Trajectory::line(t, p0, target, yaw0, duration_s));
-                self.mode = Mode::Land;
-            }
-            _ if !airborne => {
-                self.rejected_commands += 1;
-                tracing::warn!(
-                    id = self.id,
-                    "command ignored while landed (take off first)"
-                );
-            }
-            CommandKind::Hover => {
-                self.reference = Reference::Hold(FlatOutputs::hold(p0, yaw0));
-                self.mode = Mode::Hover;
-            }
-            CommandKind::GoTo { p, yaw, duration_s } => {
-                self.reference =
-                    Reference::Trajectory(Trajectory::line(t, p0, p.into(), yaw, duration_s));
-                self.mode = Mode::Track;
-            }
-            CommandKind::FollowTrajectory { trajectory } => {
-                self.reference = Reference::Trajectory(trajectory);
-                self.mode = Mode::Track;
-            }
-            CommandKind::Circle {
-                center,
-                radius_m,
-                period_s,
-                laps,
-                ramp_s,
-            } => {
-                self.reference = Reference::Periodic(Periodic::circle(
-                    t,
-                    center.into(),
-                    radius_m,
-                    period_s,
-                    laps,
-                    ramp_s,
-                ));
-                self.mode = Mode::Track;
-            }
-            CommandKind::FigureEight {
-                center,
-                size_m,
-                period_s,
-                laps,
-                ramp_s,
-            } => {
-                self.reference = Reference::Periodic(Periodic::figure_eight(
-                    t,
-                    center.into(),
-                    size_m,
-                    period_s,
-                    laps,
-                    ramp_s,
-                ));
-                self.mode = Mode::Track;
-            }
-            CommandKind::FlyWaypoints {
-                waypoints,
-                v_max_m_s,
-                a_max_m_s2,
-                max_thrust_fraction,
-                refine_times,
-            } => {
-                let opts = FlyOptions {
-                    v_max_m_s,
-                    a_max_m_s2,
-                    max_thrust_fraction,
-                    refine_times,
-                };
-                self.fly_waypoints(t, (p0, yaw0), &waypoints, &opts);
-            }
-            CommandKind::Formation { .. } => self.start_formation(t, (p0, yaw0), &cmd),
-            CommandKind::RollPass(cmd) => self.roll_pass(t, (p0, yaw0), &cmd),
-        }
-    }
-
-    /// Plan a minimum-snap trajectory through `waypoints` from the current
-    /// reference point with its derivatives (the hold point `anchor` when
-    /// there is none) and fly it; keep the reference if planning fails.
-    fn fly_waypoints(
-        &mut self,
-        t: f64,
-        anchor: (Vector3<f64>, f64),
-        waypoints: &[CommandWaypoint],
-        opts: &FlyOptions,
-    ) {
-        let (p0, yaw0) = anchor;
-        let start = self
-            .reference
-            .eval(t)
-            .unwrap_or_else(|| FlatOutputs::hold(p0, yaw0));
-        match plan_from_reference(&start, t, waypoints, opts, &self.params) {
-            Ok((plan, check)) => {
-                tracing::info!(
-                    id = self.id,
-                    segments = plan.trajectory.segments.len(),
-                    duration_s = plan.trajectory.duration(),
-                    snap_cost = plan.cost.snap,
-                    max_rotor_speed_rad_s = check.max_rotor_speed_rad_s,
-                    "fly_waypoints planned"
-                );
-                self.reference = Reference::Trajectory(plan.trajectory);
-                self.mode = Mode::Track;
-            }
-            Err(e) => {
-                self.rejected_commands += 1;
-                tracing::warn!(id = self.id, error = %e, "fly_waypoints rejected, keeping the current reference");
-            }
-        }
-    }
-
-    /// Start the formation behaviour, holding `anchor` until it gives a slot.
-    fn start_formation(&mut self, t: f64, anchor: (Vector3<f64>, f64), cmd: &CommandKind) {
-        let (p0, yaw0) = anchor;
-        let started = formation_request(cmd)
-            .ok_or_else(|| "not a formation command".to_string())
-            .and_then(|req| self.formation.start(t, &req));
-        match started {
-            Ok(()) => {
-                self.reference = Reference::Hold(FlatOutputs::hold(p0, yaw0));
-                self.mode = Mode::Formation;
-            }
-            Err(e) => {
-                self.rejected_commands += 1;
-                tracing::warn!(id = self.id, reason = %e, "formation command rejected");
-            }
-        }
-    }
-
-    /// Plan a roll pass from the hover point `anchor` (at rest) and fly its
-    /// approach; the attitude segment follows in [`Self::advance_manoeuvre`].
-    fn roll_pass(&mut self, t: f64, anchor: (Vector3<f64>, f64), cmd: &RollPass) {
-        let (p0, yaw0) = anchor;
-        if !matches!(self.mode, Mode::Hover) {
-            self.rejected_commands += 1;
-            tracing::warn!(
-                id = self.id,
-                mode = self.mode.as_str(),
-                "roll_pass needs hover"
-            );
-            return;
-        }
-        match plan_roll_pass(p0, yaw0, t, cmd, &self.params) {
-            Ok(plan) => {
-                tracing::info!(
-                    id = self.id,
-                    entry_s = plan.attitude.t0_s,
-                    entry_p = ?plan.attitude.entry_p,
-                    entry_v = ?plan.attitude.entry_v,
-                    "roll_pass planned"
-                );
-                self.reference = Reference::Trajectory(plan.approach);
-                self.manoeuvre = Some(plan.attitude);
-                self.mode = Mode::Track;
-            }
-            Err(e) => {
-                self.rejected_commands += 1;
-                tracing::warn!(id = self.id, error = %e, "roll_pass rejected");
-            }
-        }
-    }
-
-    /// Sequential composition of a roll pass: at the end of the approach
-    /// the attitude segment starts if the supervisor is tracking (the
-    /// entry state is then close to the planned one); at its end the
-    /// supervisor recovers to hover (agent mode `recover`, then `hover`).
-    fn advance_manoeuvre(&mut self, t: f64) {
-        let Some(seg) = self.manoeuvre else {
-            return;
+        let ctx = ReferenceContext {
+            t_s: t,
+            anchor: self.anchor(t),
+            here: self.here(),
+            current: &self.reference,
+            mode: self.mode,
+            params: &self.params,
         };
-        match self.mode {
-            Mode::Track if t + 1e-9 >= seg.t0_s => {
-                if self.control_mode == ControlMode::Track {
-                    self.mode = Mode::Attitude;
-                    self.reference = Reference::Idle;
-                } else {
-                    tracing::warn!(
-                        id = self.id,
-                        t,
-                        "roll_pass: approach not tracked, not rolling"
-                    );
-                    self.manoeuvre = None;
-                }
+        let formation = &mut self.formation;
+        let built = mission::build(cmd, &ctx, |cmd| {
+            formation_request(cmd)
+                .ok_or_else(|| "not a formation command".to_string())
+                .and_then(|req| formation.start(t, &req))
+        });
+        match built {
+            Ok(built) => self.fly(built),
+            Err(why) => self.refused(&why),
+        }
+    }
+
+    /// Fly a built reference.
+    fn fly(&mut self, built: Built) {
+        match built.planned {
+            Some(Planned::Waypoints {
+                segments,
+                duration_s,
+                snap_cost,
+                max_rotor_speed_rad_s,
+            }) => tracing::info!(
+                id = self.id,
+                segments,
+                duration_s,
+                snap_cost,
+                max_rotor_speed_rad_s,
+                "fly_waypoints planned"
+            ),
+            Some(Planned::RollPass {
+                entry_s,
+                entry_p_m,
+                entry_v_m_s,
+            }) => tracing::info!(
+                id = self.id,
+                entry_s,
+                entry_p = ?entry_p_m,
+                entry_v = ?entry_v_m_s,
+                "roll_pass planned"
+            ),
+            None => {}
+        }
+        if built.motors_from_rest {
+            // the rotors are stopped on the ground: restart the motor model from rest
+            self.supervisor.motor_lag().reset([0.0; 4]);
+        }
+        self.reference = built.reference;
+        self.mode = built.mode;
+    }
+
+    /// Log a command that built no reference, counting the rejections.
+    fn refused(&mut self, why: &NotBuilt) {
+        if why.is_rejection() {
+            self.rejected_commands += 1;
+        }
+        let id = self.id;
+        match why {
+            NotBuilt::AlreadyAirborne => {
+                tracing::warn!(id, "takeoff ignored: already airborne")
             }
-            Mode::Attitude if t + 1e-9 >= seg.t_end_s() => {
-                self.manoeuvre = None;
-                self.mode = Mode::Recover;
+            NotBuilt::OnTheGround => {}
+            NotBuilt::Landed => {
+                tracing::warn!(id, "command ignored while landed (take off first)")
             }
-            Mode::Track | Mode::Attitude => {}
-            // another command replaced the approach
-            _ => self.manoeuvre = None,
+            NotBuilt::Waypoints(e) => {
+                tracing::warn!(id, error = %e, "fly_waypoints rejected, keeping the current reference")
+            }
+            NotBuilt::Formation(e) => {
+                tracing::warn!(id, reason = %e, "formation command rejected")
+            }
+            NotBuilt::RollPassNeedsHover(mode) => {
+                tracing::warn!(id, mode = mode.as_str(), "roll_pass needs hover")
+            }
+            NotBuilt::RollPass(e) => tracing::warn!(id, error = %e, "roll_pass rejected"),
+        }
+    }
+
+    /// Sequential composition of a roll pass
+    /// ([`Reference::advance_roll_pass`]): at the end of the approach the
+    /// attitude segment starts if the supervisor is tracking (the entry
+    /// state is then close to the planned one); at its end the supervisor
+    /// recovers to hover (agent mode `recover`, then `hover`).
+    fn advance_manoeuvre(&mut self, t: f64) {
+        let tracking = self.control_mode == ControlMode::Track;
+        match self.reference.advance_roll_pass(t, tracking) {
+            RollTransition::Rolling => self.mode = Mode::Attitude,
+            RollTransition::NotTracked => tracing::warn!(
+                id = self.id,
+                t,
+                "roll_pass: approach not tracked, not rolling"
+            ),
+            RollTransition::Finished => self.mode = Mode::Recover,
+            RollTransition::None => {}
         }
     }
 
@@ -808,24 +689,25 @@ impl Onboard {
         self.advance_manoeuvre(t);
         self.advance_mode(t);
         let mut neighbour = None;
-        let reference = match (self.mode, &self.last_estimate) {
-            (Mode::Formation, Some(est)) if est.is_finite() => {
-                let (r, msg) = self.formation.tick(t, est.p, est.v);
-                neighbour = msg;
-                // a later command (hover, land) starts from here
-                self.reference = Reference::Hold(FlatOutputs::hold(est.p, r.yaw));
-                Some(r)
-            }
-            _ => self.reference.eval(t),
-        };
+        let (formation, est) = (&mut self.formation, self.last_estimate);
+        let setpoint = self.reference.setpoint(t, || {
+            let est = est.filter(VehicleState::is_finite)?;
+            let (r, msg) = formation.tick(t, est.p, est.v);
+            neighbour = msg;
+            // a later command (hover, land) starts from here
+            Some(Slot {
+                reference: r,
+                hold: FlatOutputs::hold(est.p, r.yaw),
+            })
+        });
         let speeds = match &self.last_estimate {
             Some(est) if est.is_finite() && self.mode != Mode::Landed => {
-                let (out, mode) = match (self.mode, &self.manoeuvre) {
-                    (Mode::Attitude, Some(seg)) => {
-                        self.supervisor
-                            .update_attitude(est, &seg.setpoint(t), frame.dt)
+                let (out, mode) = match &setpoint {
+                    Some(Setpoint::Attitude(sp)) => {
+                        self.supervisor.update_attitude(est, sp, frame.dt)
                     }
-                    _ => self.supervisor.update(est, reference.as_ref(), frame.dt),
+                    Some(Setpoint::Flat(f)) => self.supervisor.update(est, Some(f), frame.dt),
+                    None => self.supervisor.update(est, None, frame.dt),
                 };
                 self.control_mode = mode;
                 if self.mode == Mode::Recover && mode == ControlMode::Hover {
@@ -843,7 +725,7 @@ impl Onboard {
         let telemetry = Telemetry {
             p_est: p_est.into(),
             p_var: self.p_var.into(),
-            p_ref: reference.map(|r| r.p.into()),
+            p_ref: setpoint.and_then(|s| s.p_m()).map(Into::into),
             mode: self.mode_str().to_string(),
             commands_dropped: self.queue.dropped(),
         };

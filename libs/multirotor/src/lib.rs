@@ -10,7 +10,9 @@
 //!   compensation;
 //! * [`planning`] — minimum-snap trajectories as a constrained QP (Clarabel),
 //!   time allocation, the roll pass through a slot;
-//! * [`reference`] — the analytic periodic references (circle, figure eight).
+//! * [`reference`] — what the vehicle tracks next, as one type (hold point,
+//!   trajectory, periodic path, roll pass, formation slot) evaluated to one
+//!   setpoint; the analytic periodic references (circle, figure eight).
 
 pub mod control;
 pub mod estimation;
