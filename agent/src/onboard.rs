@@ -27,7 +27,7 @@ use swarm_multirotor::estimation::{FilterStats, Health};
 use swarm_multirotor::reference::{Reference, RollTransition, Setpoint, Slot};
 use swarm_proto::agent_state::AgentState;
 use swarm_proto::agent_to_plant::{ActuatorCommand, Telemetry};
-use swarm_proto::operator::{CommandKind, CommandWaypoint, RollPass};
+use swarm_proto::operator::CommandKind;
 use swarm_proto::plant_to_agent::SensorFrame;
 use swarm_proto::plausible::Refusal;
 use swarm_proto::trajectory::FlatOutputs;
