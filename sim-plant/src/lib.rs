@@ -11,6 +11,7 @@ pub mod open_loop;
 pub mod plant;
 pub mod scoring;
 pub mod sensors;
+pub mod wind;
 pub mod world;
 
 /// The lockstep Zenoh node (the `runtime` feature).
