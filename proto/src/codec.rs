@@ -265,11 +265,6 @@ pub fn parse_rejections_line(line: &str) -> Option<BTreeMap<String, u64>> {
     Some(out)
 }
 
-/// Check that every value is finite; used by validators of decoded messages.
-pub fn all_finite(values: &[f64]) -> bool {
-    values.iter().all(|v| v.is_finite())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -94,12 +94,7 @@ impl DiffDriveParams {
             ("tower_rate_hz", self.tower_rate_hz),
             ("own_beacon_radius_m", self.own_beacon_radius_m),
         ];
-        for (key, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return bad(format!("{key} must be a positive number, got {v}"));
-            }
-        }
-        for (key, v) in [
+        let non_negative = [
             ("motor_inductance_h", self.motor_inductance_h),
             (
                 "motor_viscous_friction_nm_s_per_rad",
@@ -107,10 +102,9 @@ impl DiffDriveParams {
             ),
             ("motor_coulomb_friction_nm", self.motor_coulomb_friction_nm),
             ("tower_angle_noise_rad", self.tower_angle_noise_rad),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return bad(format!("{key} must be a non-negative number, got {v}"));
-            }
+        ];
+        if let Err(message) = crate::vehicle::check_signs(&positive, &non_negative) {
+            return bad(message);
         }
         if self.gear_efficiency > 1.0 {
             return bad(format!(

@@ -124,6 +124,25 @@ pub fn default_vehicle_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sim-plant/vehicles")
 }
 
+/// The sign rules of a parameter file: every `positive` value finite and
+/// `> 0`, every `non_negative` one finite and `>= 0`; the message names the
+/// first key that breaks them.
+pub(crate) fn check_signs(
+    positive: &[(&str, f64)],
+    non_negative: &[(&str, f64)],
+) -> Result<(), String> {
+    if let Some((key, v)) = positive.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
+        return Err(format!("{key} must be a positive number, got {v}"));
+    }
+    if let Some((key, v)) = non_negative
+        .iter()
+        .find(|(_, v)| !(v.is_finite() && *v >= 0.0))
+    {
+        return Err(format!("{key} must be a non-negative number, got {v}"));
+    }
+    Ok(())
+}
+
 impl MultirotorParams {
     pub fn validate(&self) -> Result<(), VehicleError> {
         let bad = |message: String| {
@@ -142,20 +161,14 @@ impl MultirotorParams {
             ("rotor_speed_max_rad_s", self.rotor_speed_max_rad_s),
             ("collision_radius_m", self.collision_radius_m),
         ];
-        for (key, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return bad(format!("{key} must be a positive number, got {v}"));
-            }
-        }
-        for (key, v) in [
+        let non_negative = [
             ("k_d_kg_per_rad", self.k_d_kg_per_rad),
             ("k_z_kg_per_rad", self.k_z_kg_per_rad),
             ("motor_tau_s", self.motor_tau_s),
             ("rotor_speed_min_rad_s", self.rotor_speed_min_rad_s),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return bad(format!("{key} must be a non-negative number, got {v}"));
-            }
+        ];
+        if let Err(message) = check_signs(&positive, &non_negative) {
+            return bad(message);
         }
         if self.rotor_speed_min_rad_s >= self.rotor_speed_max_rad_s {
             return bad("rotor_speed_min_rad_s must be below rotor_speed_max_rad_s".into());
