@@ -64,18 +64,7 @@ pub fn is_stop_class(cmd: &CommandKind) -> bool {
 
 /// The short name of a command (its wire tag), for logs.
 pub fn command_name(cmd: &CommandKind) -> &'static str {
-    match cmd {
-        CommandKind::Takeoff { .. } => "takeoff",
-        CommandKind::Land { .. } => "land",
-        CommandKind::GoTo { .. } => "go_to",
-        CommandKind::Hover => "hover",
-        CommandKind::FollowTrajectory { .. } => "follow_trajectory",
-        CommandKind::Circle { .. } => "circle",
-        CommandKind::FigureEight { .. } => "figure_eight",
-        CommandKind::FlyWaypoints { .. } => "fly_waypoints",
-        CommandKind::Formation { .. } => "formation",
-        CommandKind::RollPass(_) => "roll_pass",
-    }
+    cmd.type_name()
 }
 
 /// Commands ordered by due time, then by order of queueing.

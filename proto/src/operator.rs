@@ -111,6 +111,24 @@ pub enum CommandKind {
     RollPass(RollPass),
 }
 
+impl CommandKind {
+    /// The command's `type` tag on the wire (and in scenario files).
+    pub fn type_name(&self) -> &'static str {
+        match self {
+            CommandKind::Takeoff { .. } => "takeoff",
+            CommandKind::Land { .. } => "land",
+            CommandKind::GoTo { .. } => "go_to",
+            CommandKind::Hover => "hover",
+            CommandKind::FollowTrajectory { .. } => "follow_trajectory",
+            CommandKind::Circle { .. } => "circle",
+            CommandKind::FigureEight { .. } => "figure_eight",
+            CommandKind::FlyWaypoints { .. } => "fly_waypoints",
+            CommandKind::Formation { .. } => "formation",
+            CommandKind::RollPass(_) => "roll_pass",
+        }
+    }
+}
+
 /// Parameters of [`CommandKind::RollPass`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

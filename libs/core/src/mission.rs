@@ -165,18 +165,7 @@ impl AgentAction {
 
     /// The action's `type` in the scenario file.
     pub fn type_name(&self) -> &'static str {
-        match &self.command {
-            CommandKind::Takeoff { .. } => "takeoff",
-            CommandKind::Land { .. } => "land",
-            CommandKind::Hover => "hover",
-            CommandKind::GoTo { .. } => "go_to",
-            CommandKind::FollowTrajectory { .. } => "follow_trajectory",
-            CommandKind::Circle { .. } => "circle",
-            CommandKind::FigureEight { .. } => "figure_eight",
-            CommandKind::FlyWaypoints { .. } => "fly_waypoints",
-            CommandKind::Formation { .. } => "formation",
-            CommandKind::RollPass(_) => "roll_pass",
-        }
+        self.command.type_name()
     }
 
     /// Whether the command's `type` takes `relative`.
