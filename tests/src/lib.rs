@@ -46,7 +46,7 @@ pub fn build() -> &'static PathBuf {
                 "--profile",
                 &profile,
                 "--workspace",
-                "--all-targets",
+                targets(&profile),
                 "--quiet",
             ])
             .status()
@@ -54,6 +54,19 @@ pub fn build() -> &'static PathBuf {
         assert!(status.success(), "cargo build of the binaries failed");
         dir
     })
+}
+
+/// What [`build`] builds: under the test profile every target (so that
+/// the binaries reuse what `cargo test --workspace` just compiled); under
+/// the release profile of a benchmark only the binaries, as
+/// `cargo build --workspace --release --bins` does, without compiling
+/// every test in release.
+fn targets(profile: &str) -> &'static str {
+    if profile == "dev" || profile == "test" {
+        "--all-targets"
+    } else {
+        "--bins"
+    }
 }
 
 pub fn bin(name: &str) -> PathBuf {
@@ -339,6 +352,8 @@ impl Telemetry {
             .fold(f64::INFINITY, f64::min)
     }
 }
+
+pub mod flood;
 
 /// Formation measures on telemetry, against the slots of the
 /// agent's own shape code (`swarm_formation::Formation::slots`).
