@@ -16,5 +16,6 @@ pub mod mission;
 #[cfg(feature = "runtime")]
 pub mod node;
 pub mod onboard;
+pub mod planner;
 pub mod rapid_response;
 pub mod vehicle_onboard;

@@ -5,9 +5,11 @@
 //! Every kind is built here: the take-off, landing and go-to lines
 //! ([`Trajectory::line`]), the hold point, the periodic paths
 //! ([`Periodic`]), the minimum-snap plan through waypoints and the roll pass
-//! (both planned through a [`PlanJob`], an owned request, so that planning
-//! can move off the control loop), and the formation slot (the formation
-//! behaviour itself is started by the caller's `start_formation`).
+//! (both returned as a [`PlanJob`], an owned request that the caller runs
+//! off the control loop: the plan starts at [`ReferenceContext::plan_at_s`],
+//! a fixed planning latency ahead, from the reference state at that time),
+//! and the formation slot (the formation behaviour itself is started by the
+//! caller's `start_formation`).
 
 use crate::onboard::{Mode, LAND_TARGET_BELOW_GROUND_M};
 use nalgebra::Vector3;
@@ -22,6 +24,10 @@ use swarm_proto::trajectory::{FlatOutputs, Trajectory};
 pub struct ReferenceContext<'a> {
     /// Simulation time, s.
     pub t_s: f64,
+    /// Start time of a plan asked for now, s (`t_s` plus the planning
+    /// latency): the plan starts there from the reference state at that
+    /// time, which the vehicle keeps flying until then.
+    pub plan_at_s: f64,
     /// Where the vehicle is asked to be now: the current reference point
     /// (position m, yaw rad), or the estimate when there is none.
     pub anchor: (Vector3<f64>, f64),
@@ -30,7 +36,14 @@ pub struct ReferenceContext<'a> {
     /// The reference flown now.
     pub current: &'a Reference,
     pub mode: Mode,
-    pub params: &'a MultirotorParams,
+}
+
+/// What a command builds: a reference to fly now, or a plan to compute
+/// off the control loop (flown once it is done, from its start time).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Step {
+    Now(Built),
+    Plan(PlanJob),
 }
 
 /// A built reference.
@@ -107,6 +120,21 @@ pub enum PlanJob {
 }
 
 impl PlanJob {
+    /// The command's name, for the log.
+    pub fn name(&self) -> &'static str {
+        match self {
+            PlanJob::Waypoints { .. } => "fly_waypoints",
+            PlanJob::RollPass { .. } => "roll_pass",
+        }
+    }
+
+    /// Start time of the plan, s.
+    pub fn t0_s(&self) -> f64 {
+        match self {
+            PlanJob::Waypoints { t0_s, .. } | PlanJob::RollPass { t0_s, .. } => *t0_s,
+        }
+    }
+
     /// Plan: the reference to fly in [`Mode::Track`], or why not.
     pub fn run(&self, params: &MultirotorParams) -> Result<Built, NotBuilt> {
         let (reference, planned) = match self {
@@ -170,14 +198,14 @@ pub fn build(
     cmd: CommandKind,
     ctx: &ReferenceContext,
     start_formation: impl FnOnce(&CommandKind) -> Result<(), String>,
-) -> Result<Built, NotBuilt> {
+) -> Result<Step, NotBuilt> {
     let airborne = ctx.mode != Mode::Landed;
     let t = ctx.t_s;
     let (p0, yaw0) = ctx.anchor;
     let line = |from, to, yaw, duration_s| {
         Reference::Trajectory(Trajectory::line(t, from, to, yaw, duration_s))
     };
-    Ok(match cmd {
+    Ok(Step::Now(match cmd {
         CommandKind::Takeoff {
             height_m,
             duration_s,
@@ -234,11 +262,12 @@ pub fn build(
             max_thrust_fraction,
             refine_times,
         } => {
-            // from the current reference point with its derivatives (the
-            // anchor at rest when there is none)
+            // from the reference point at the plan's start with its
+            // derivatives (the anchor at rest when there is none)
+            let t0 = ctx.plan_at_s;
             let start = ctx
                 .current
-                .eval(t)
+                .eval(t0)
                 .unwrap_or_else(|| FlatOutputs::hold(p0, yaw0));
             let opts = FlyOptions {
                 v_max_m_s,
@@ -246,13 +275,12 @@ pub fn build(
                 max_thrust_fraction,
                 refine_times,
             };
-            let job = PlanJob::Waypoints {
+            return Ok(Step::Plan(PlanJob::Waypoints {
                 start,
-                t0_s: t,
+                t0_s: t0,
                 waypoints,
                 opts,
-            };
-            return job.run(ctx.params);
+            }));
         }
         CommandKind::Formation { .. } => {
             // hold the anchor until the formation gives a slot
@@ -264,15 +292,15 @@ pub fn build(
             if ctx.mode != Mode::Hover {
                 return Err(NotBuilt::RollPassNeedsHover(ctx.mode));
             }
-            let job = PlanJob::RollPass {
+            // the hold point is the reference until the plan's start
+            return Ok(Step::Plan(PlanJob::RollPass {
                 p0_m: p0,
                 yaw0_rad: yaw0,
-                t0_s: t,
+                t0_s: ctx.plan_at_s,
                 cmd,
-            };
-            return job.run(ctx.params);
+            }));
         }
-    })
+    }))
 }
 
 #[cfg(test)]
@@ -287,18 +315,21 @@ mod tests {
         }
     }
 
-    fn ctx<'a>(
-        mode: Mode,
-        current: &'a Reference,
-        params: &'a MultirotorParams,
-    ) -> ReferenceContext<'a> {
+    fn ctx(mode: Mode, current: &Reference) -> ReferenceContext<'_> {
         ReferenceContext {
             t_s: 3.0,
+            plan_at_s: 3.25,
             anchor: (Vector3::new(0.0, 0.0, 1.0), 0.0),
             here: (Vector3::new(0.1, 0.0, 0.9), 0.2),
             current,
             mode,
-            params,
+        }
+    }
+
+    fn now(s: Step) -> Built {
+        match s {
+            Step::Now(b) => b,
+            Step::Plan(job) => panic!("planned {job:?}"),
         }
     }
 
@@ -308,32 +339,27 @@ mod tests {
 
     #[test]
     fn a_take_off_starts_from_the_estimate_with_the_motors_from_rest() {
-        let (params, idle) = (crazyflie(), Reference::Idle);
+        let idle = Reference::Idle;
         let cmd = CommandKind::Takeoff {
             height_m: 1.0,
             duration_s: 2.0,
         };
-        let b = build(
-            cmd.clone(),
-            &ctx(Mode::Landed, &idle, &params),
-            no_formation,
-        )
-        .unwrap();
+        let b = now(build(cmd.clone(), &ctx(Mode::Landed, &idle), no_formation).unwrap());
         assert_eq!(
             (b.mode, b.motors_from_rest, b.planned),
             (Mode::Takeoff, true, None)
         );
         let start = b.reference.eval(3.0).unwrap();
         assert_eq!((start.p, start.yaw), (Vector3::new(0.1, 0.0, 0.9), 0.2));
-        let hover = ctx(Mode::Hover, &idle, &params);
+        let hover = ctx(Mode::Hover, &idle);
         let e = build(cmd, &hover, no_formation).unwrap_err();
         assert!(e == NotBuilt::AlreadyAirborne && !e.is_rejection());
     }
 
     #[test]
     fn on_the_ground_only_a_take_off_builds_and_a_landing_is_not_a_rejection() {
-        let (params, idle) = (crazyflie(), Reference::Idle);
-        let landed = ctx(Mode::Landed, &idle, &params);
+        let idle = Reference::Idle;
+        let landed = ctx(Mode::Landed, &idle);
         let e = build(CommandKind::Land { duration_s: 1.0 }, &landed, no_formation).unwrap_err();
         assert!(e == NotBuilt::OnTheGround && !e.is_rejection());
         let e = build(CommandKind::Hover, &landed, no_formation).unwrap_err();
@@ -342,10 +368,9 @@ mod tests {
 
     #[test]
     fn hover_holds_the_anchor_and_a_roll_pass_needs_hover() {
-        let params = crazyflie();
         let current = Reference::Hold(FlatOutputs::hold(Vector3::new(0.0, 0.0, 1.0), 0.0));
-        let track = ctx(Mode::Track, &current, &params);
-        let b = build(CommandKind::Hover, &track, no_formation).unwrap();
+        let track = ctx(Mode::Track, &current);
+        let b = now(build(CommandKind::Hover, &track, no_formation).unwrap());
         assert_eq!((b.reference, b.mode), (current.clone(), Mode::Hover));
         let pass = RollPass {
             through_m: [2.0, 0.0, 1.0],
@@ -357,5 +382,65 @@ mod tests {
         };
         let e = build(CommandKind::RollPass(pass), &track, no_formation).unwrap_err();
         assert_eq!(e, NotBuilt::RollPassNeedsHover(Mode::Track));
+    }
+
+    #[test]
+    fn a_plan_starts_at_the_latency_from_the_reference_state_there() {
+        // a line from (0,0,1) to (2,0,1) over 2 s from t = 2: at 3.25 s the
+        // reference is moving, and the plan must start from that state
+        let line = Reference::Trajectory(Trajectory::line(
+            2.0,
+            Vector3::new(0.0, 0.0, 1.0),
+            Vector3::new(2.0, 0.0, 1.0),
+            0.0,
+            2.0,
+        ));
+        let c = ctx(Mode::Track, &line);
+        let cmd = CommandKind::FlyWaypoints {
+            waypoints: vec![CommandWaypoint {
+                p_m: [2.0, 2.0, 1.0],
+                yaw_rad: None,
+            }],
+            v_max_m_s: 2.5,
+            a_max_m_s2: 3.0,
+            max_thrust_fraction: None,
+            refine_times: false,
+        };
+        let Step::Plan(job) = build(cmd, &c, no_formation).unwrap() else {
+            panic!("fly_waypoints is planned off the loop");
+        };
+        assert_eq!((job.name(), job.t0_s()), ("fly_waypoints", 3.25));
+        let PlanJob::Waypoints { start, .. } = &job else {
+            panic!("a waypoint job")
+        };
+        assert_eq!(*start, line.eval(3.25).unwrap());
+        assert!(start.v.x > 0.1, "the line is moving at the plan's start");
+        // the plan flown from there is continuous with the line at t0
+        let built = job.run(&crazyflie()).unwrap();
+        let f = built.reference.eval(3.25).unwrap();
+        let g = line.eval(3.25).unwrap();
+        for (a, b) in [(f.p, g.p), (f.v, g.v), (f.a, g.a), (f.j, g.j)] {
+            assert!((a - b).norm() < 1e-9, "{a} vs {b}");
+        }
+        assert_eq!(built.mode, Mode::Track);
+        // a roll pass from hover starts at the latency too
+        let hold = Reference::Hold(FlatOutputs::hold(Vector3::new(0.0, 0.0, 1.0), 0.0));
+        let pass = RollPass {
+            through_m: [2.0, 0.0, 1.0],
+            speed_m_s: 2.0,
+            roll_rad: 1.2,
+            rise_s: 0.15,
+            hold_s: 0.05,
+            approach_s: 2.0,
+        };
+        let Step::Plan(job) = build(
+            CommandKind::RollPass(pass),
+            &ctx(Mode::Hover, &hold),
+            no_formation,
+        )
+        .unwrap() else {
+            panic!("roll_pass is planned off the loop");
+        };
+        assert_eq!((job.name(), job.t0_s()), ("roll_pass", 3.25));
     }
 }

@@ -12,6 +12,7 @@
 use crate::command_limits::{
     check_frame_order, CommandLimits, MAX_COMMAND_BYTES, MAX_INCIDENT_BYTES, MAX_NEIGHBOUR_BYTES,
 };
+use crate::planner::PlannerPort;
 use crate::vehicle_onboard::{self, TickOutput, VehicleSoftware};
 use anyhow::{anyhow, bail, Context, Result};
 use std::path::PathBuf;
@@ -114,12 +115,15 @@ struct Tick {
     /// callback to its actuator publication returning, µs (sent with the
     /// next answer as `last_tick_compute_us`).
     last_compute_us: Option<f64>,
+    /// The planner worker beside the loop.
+    planner: PlannerPort,
 }
 
 impl Tick {
-    fn new(onboard: Box<dyn VehicleSoftware>) -> Self {
+    fn new(onboard: Box<dyn VehicleSoftware>, plan_wait: Duration) -> Self {
         Self {
             onboard,
+            planner: PlannerPort::new(plan_wait),
             stats: DecodeStats::default(),
             joined: false,
             next_state_t: f64::NEG_INFINITY,
@@ -149,6 +153,8 @@ struct Setup {
     vehicle_name: String,
     limits: Arc<CommandLimits>,
     onboard: Box<dyn VehicleSoftware>,
+    /// `[planning] lockstep_wait_max_s`.
+    plan_wait: Duration,
 }
 
 impl Setup {
@@ -181,6 +187,7 @@ impl Setup {
             vehicle_name,
             limits,
             onboard,
+            plan_wait: Duration::from_secs_f64(scenario.planning.lockstep_wait_max_s),
         })
     }
 }
@@ -295,8 +302,11 @@ impl SensorPath {
                 f.receive(fresh);
             }
         }
+        let g = &mut *g;
+        g.planner.before_step(g.onboard.as_mut(), frame.t);
         let out = g.onboard.step(&frame);
-        self.publish(&mut g, &frame, out, received);
+        g.planner.after_step(g.onboard.as_mut());
+        self.publish(g, &frame, out, received);
     }
 
     /// The frame in `s` if it is small enough, decodes, is for this robot,
@@ -579,6 +589,17 @@ fn log_run_stats(tick: &Mutex<Tick>, inbox: &Mutex<NeighbourInbox>) {
             dropped = g.onboard.dropped_commands(),
             "queued commands dropped by stop-class commands over the run"
         );
+        if let Some(s) = g.planner.stats() {
+            tracing::info!(
+                submitted = s.submitted,
+                taken_effect_or_refused = s.collected,
+                missed = s.missed,
+                superseded = s.superseded,
+                compute_max_ms = s.compute_max_us / 1e3,
+                wait_max_ms = s.wait_max_us / 1e3,
+                "planner stats"
+            );
+        }
         if let Some(f) = g.onboard.filter_stats() {
             tracing::info!(
                 mocap_fused = f.mocap.fused,
@@ -618,7 +639,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         swarm_formation::FormationConfig::default().sensing_range_m,
         |f| f.config().sensing_range_m,
     );
-    let tick = Arc::new(Mutex::new(Tick::new(setup.onboard)));
+    let tick = Arc::new(Mutex::new(Tick::new(setup.onboard, setup.plan_wait)));
     let inbox = Arc::new(Mutex::new(NeighbourInbox::default()));
     let sensors_key = keys.agent_sensors(args.id);
     let path = SensorPath {

@@ -8,12 +8,13 @@
 
 use crate::command_limits::CommandLimits;
 use crate::command_queue::{self, CommandQueue, Origin, Queued};
-use crate::mission::{self, Built, NotBuilt, Planned, ReferenceContext};
+use crate::mission::{self, Built, NotBuilt, PlanJob, Planned, ReferenceContext, Step};
+use crate::planner::{Collected, PlanTicket};
 use crate::rapid_response::RapidResponse;
 use crate::vehicle_onboard::TickOutput;
 use nalgebra::Vector3;
 use swarm_core::command_rules;
-use swarm_core::scenario::{EstimatorKind, Scenario, VehicleEntry};
+use swarm_core::scenario::{EstimatorKind, PlanningConfig, Scenario, VehicleEntry};
 use swarm_core::so3;
 use swarm_core::vehicle::MultirotorParams;
 use swarm_formation::mission::{FormationMission, FormationRequest};
@@ -124,7 +125,26 @@ pub struct Onboard {
     rapid: RapidResponse,
     /// Physical limits every operator command is checked against.
     limits: CommandLimits,
+    /// The planning latency (`[planning]`).
+    planning: PlanningConfig,
+    /// The plan being computed off the loop, if any.
+    pending_plan: Option<PendingPlan>,
+    /// Plans asked for in the last step, for the node's planner worker.
+    plan_outbox: Vec<PlanTicket>,
+    next_plan_id: u64,
+    plans_missed: u64,
 }
+
+/// A plan asked for and not yet in effect.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct PendingPlan {
+    id: u64,
+    due_s: f64,
+    name: &'static str,
+}
+
+/// Time tolerance of a plan's due tick, s (ticks are at `k·dt`).
+const PLAN_DUE_TOLERANCE_S: f64 = 1e-9;
 
 /// The mission's commands for this agent, relative positions resolved
 /// against its start ([`Scenario::commands_for`]), in time order.
@@ -227,6 +247,11 @@ impl Onboard {
             rapid: RapidResponse::default(),
             limits: CommandLimits::new(scenario, Some(&params)),
             params,
+            planning: scenario.planning,
+            pending_plan: None,
+            plan_outbox: Vec::new(),
+            next_plan_id: 0,
+            plans_missed: 0,
         })
     }
 
@@ -407,6 +432,7 @@ impl Onboard {
                     sigma_m = self.p_var.max().sqrt(),
                     "position uncertain: holding"
                 );
+                self.cancel_plan("health hold", t);
                 self.reference = Reference::Hold(FlatOutputs::hold(p, yaw));
                 self.mode = Mode::Hold;
                 self.drop_queue(None, "health hold", t);
@@ -537,18 +563,21 @@ impl Onboard {
 
     /// Make `cmd` the reference: the mission layer ([`crate::mission`])
     /// builds it from where the vehicle is asked to be now; a command that
-    /// builds nothing keeps the current reference.
+    /// builds nothing keeps the current reference. A plan is asked for
+    /// instead ([`Self::take_plan_requests`]) and takes effect when it is
+    /// due; any other reference set meanwhile cancels it.
     fn apply(&mut self, cmd: CommandKind, t: f64) {
         if self.mode == Mode::Formation && !matches!(cmd, CommandKind::Formation { .. }) {
             self.formation.stop();
         }
+        let name = cmd.type_name();
         let ctx = ReferenceContext {
             t_s: t,
+            plan_at_s: t + self.planning.latency_s,
             anchor: self.anchor(t),
             here: self.here(),
             current: &self.reference,
             mode: self.mode,
-            params: &self.params,
         };
         let formation = &mut self.formation;
         let built = mission::build(cmd, &ctx, |cmd| {
@@ -557,9 +586,111 @@ impl Onboard {
                 .and_then(|req| formation.start(t, &req))
         });
         match built {
-            Ok(built) => self.fly(built),
+            Ok(Step::Now(built)) => {
+                self.cancel_plan(name, t);
+                self.fly(built)
+            }
+            Ok(Step::Plan(job)) => self.request_plan(job, t),
             Err(why) => self.refused(&why),
         }
+    }
+
+    /// Ask for a plan: it starts at its `t0_s` (now plus the planning
+    /// latency), from the reference state there; the vehicle keeps its
+    /// current reference until then (a formation, whose slot cannot be
+    /// known ahead, is left for a hold at the anchor, where the plan starts).
+    fn request_plan(&mut self, job: PlanJob, t: f64) {
+        self.cancel_plan(job.name(), t);
+        if self.mode == Mode::Formation {
+            let (p, yaw) = self.anchor(t);
+            self.reference = Reference::Hold(FlatOutputs::hold(p, yaw));
+            self.mode = Mode::Hover;
+        }
+        self.next_plan_id += 1;
+        let (id, due_s, name) = (self.next_plan_id, job.t0_s(), job.name());
+        tracing::info!(
+            id = self.id,
+            t,
+            due_s,
+            plan = name,
+            "planning beside the control loop"
+        );
+        self.pending_plan = Some(PendingPlan { id, due_s, name });
+        self.plan_outbox.push(PlanTicket {
+            id,
+            due_s,
+            job,
+            params: self.params.clone(),
+        });
+    }
+
+    /// Drop the pending plan, if any: `by` set another reference first.
+    fn cancel_plan(&mut self, by: &str, t: f64) {
+        if let Some(p) = self.pending_plan.take() {
+            tracing::warn!(
+                id = self.id,
+                t,
+                plan = p.name,
+                due_s = p.due_s,
+                by,
+                "pending plan cancelled"
+            );
+        }
+    }
+
+    /// Plans asked for since the last call, to be run off the loop.
+    pub fn take_plan_requests(&mut self) -> Vec<PlanTicket> {
+        std::mem::take(&mut self.plan_outbox)
+    }
+
+    /// The pending plan's ticket when it is due at `t` (the node collects
+    /// it and calls [`Self::deliver_plan`] before the step of this tick).
+    pub fn plan_due(&self, t: f64) -> Option<u64> {
+        self.pending_plan
+            .filter(|p| t + PLAN_DUE_TOLERANCE_S >= p.due_s)
+            .map(|p| p.id)
+    }
+
+    /// The outcome of plan `ticket` at its due tick `t`: flown from now
+    /// if it was made, refused (and counted) if it could not be made or
+    /// missed its deadline; a ticket no longer pending is ignored.
+    pub fn deliver_plan(&mut self, ticket: u64, outcome: Collected, t: f64) {
+        let Some(p) = self.pending_plan.filter(|p| p.id == ticket) else {
+            return;
+        };
+        self.pending_plan = None;
+        match outcome {
+            Collected::Done(f, waited_us) => {
+                tracing::info!(
+                    id = self.id,
+                    t,
+                    plan = p.name,
+                    compute_ms = f.compute_us / 1e3,
+                    waited_ms = waited_us / 1e3,
+                    "plan due"
+                );
+                match f.result {
+                    Ok(built) => self.fly(built),
+                    Err(why) => self.refused(&why),
+                }
+            }
+            Collected::Missed(waited_us) => {
+                self.plans_missed += 1;
+                self.rejected_commands += 1;
+                tracing::warn!(
+                    id = self.id,
+                    t,
+                    plan = p.name,
+                    waited_ms = waited_us / 1e3,
+                    "plan missed its deadline: refused, keeping the current reference"
+                );
+            }
+        }
+    }
+
+    /// Plans refused for missing their deadline, over the run.
+    pub fn plans_missed(&self) -> u64 {
+        self.plans_missed
     }
 
     /// Fly a built reference.

@@ -6,6 +6,7 @@
 
 use crate::ground_onboard::GroundOnboard;
 use crate::onboard::Onboard;
+use crate::planner::{Collected, PlanTicket};
 use swarm_core::scenario::{Scenario, VehicleEntry};
 use swarm_core::vehicle::VehicleSpec;
 use swarm_formation::mission::FormationMission;
@@ -64,6 +65,25 @@ pub trait VehicleSoftware: Send {
     fn formation_mut(&mut self) -> Option<&mut FormationMission> {
         None
     }
+
+    /// Plans asked for in the last step, for the planner worker
+    /// ([`crate::planner`]).
+    fn take_plan_requests(&mut self) -> Vec<PlanTicket> {
+        Vec::new()
+    }
+
+    /// The pending plan's ticket, when it is due at simulation time `t`.
+    fn plan_due(&self, _t: f64) -> Option<u64> {
+        None
+    }
+
+    /// The collected outcome of a due plan, before the step of its tick.
+    fn deliver_plan(&mut self, _ticket: u64, _outcome: Collected, _t: f64) {}
+
+    /// Plans refused for missing their deadline.
+    fn plans_missed(&self) -> u64 {
+        0
+    }
 }
 
 /// The onboard software for `spec`'s kind.
@@ -109,6 +129,22 @@ impl VehicleSoftware for Onboard {
 
     fn formation_mut(&mut self) -> Option<&mut FormationMission> {
         Some(Onboard::formation_mut(self))
+    }
+
+    fn take_plan_requests(&mut self) -> Vec<PlanTicket> {
+        Onboard::take_plan_requests(self)
+    }
+
+    fn plan_due(&self, t: f64) -> Option<u64> {
+        Onboard::plan_due(self, t)
+    }
+
+    fn deliver_plan(&mut self, ticket: u64, outcome: Collected, t: f64) {
+        Onboard::deliver_plan(self, ticket, outcome, t)
+    }
+
+    fn plans_missed(&self) -> u64 {
+        Onboard::plans_missed(self)
     }
 }
 

@@ -114,7 +114,23 @@ fn minsnap_scenario_on_true_state_tracks_within_1_cm() {
     let sc = scenario("minsnap");
     let (at, _) = fly_step(&sc);
     let log = fly_on_truth(&sc);
-    let flying: Vec<&Tick> = log.iter().filter(|k| k.t >= at).collect();
+    // the plan is made beside the loop and takes effect at the planning
+    // latency after the command, until then the robot hovers
+    let due = at + sc.planning.latency_s;
+    let first_track = log
+        .iter()
+        .find(|k| k.t >= at && k.mode == "track")
+        .expect("the plan was flown");
+    assert!(
+        (first_track.t - due).abs() < 1e-6,
+        "the plan took effect at {} s, due at {due} s",
+        first_track.t
+    );
+    assert!(log
+        .iter()
+        .filter(|k| k.t >= at && k.t < due - 1e-6)
+        .all(|k| k.mode == "hover"));
+    let flying: Vec<&Tick> = log.iter().filter(|k| k.t >= due - 1e-6).collect();
     let track: Vec<f64> = flying
         .iter()
         .filter(|k| k.mode == "track")

@@ -153,13 +153,16 @@ impl Trajectory {
         self.t0_s + self.duration()
     }
 
-    /// Flat outputs at simulation time `t`; held constant outside the span.
+    /// Flat outputs at simulation time `t`; held constant (at rest) outside
+    /// the span `[t0_s, t_end]`. At `t0_s` itself the first segment's
+    /// derivatives are returned, so that a trajectory starting in motion
+    /// is continuous with what it continues.
     pub fn eval(&self, t: f64) -> FlatOutputs {
         let Some(first) = self.segments.first() else {
             return FlatOutputs::default();
         };
         let mut tau = t - self.t0_s;
-        if tau <= 0.0 {
+        if tau < 0.0 {
             let f = first.eval_local(0.0);
             return FlatOutputs::hold(f.p, f.yaw);
         }
@@ -256,5 +259,26 @@ mod tests {
         assert_eq!(tr.validate(), Err(TrajectoryError::BadCoefficients(0)));
         tr.segments.clear();
         assert_eq!(tr.validate(), Err(TrajectoryError::Empty));
+    }
+
+    #[test]
+    fn at_its_start_a_moving_trajectory_has_its_derivatives_and_before_it_rests() {
+        // x = 1 + 2τ (1 m/s² acceleration via the τ² term): moving at τ = 0
+        let seg = Segment {
+            duration_s: 2.0,
+            x: vec![1.0, 2.0, 0.5],
+            y: vec![0.0],
+            z: vec![1.0],
+            yaw: vec![0.0],
+        };
+        let tr = Trajectory {
+            t0_s: 5.0,
+            segments: vec![seg],
+        };
+        tr.validate().unwrap();
+        let at = tr.eval(5.0);
+        assert_eq!((at.p.x, at.v.x, at.a.x), (1.0, 2.0, 1.0));
+        let before = tr.eval(5.0 - 1e-9);
+        assert_eq!((before.p.x, before.v.x, before.a.x), (1.0, 0.0, 0.0));
     }
 }

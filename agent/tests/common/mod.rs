@@ -11,6 +11,7 @@ pub mod ground;
 use nalgebra::{UnitQuaternion, Vector3};
 use std::path::Path;
 use swarm_agent::onboard::Onboard;
+use swarm_agent::planner::PlannerPort;
 use swarm_core::scenario::{EstimatorKind, Scenario};
 use swarm_core::vehicle::{default_vehicle_dir, MultirotorParams, VehicleSpec};
 use swarm_plant::plant::{load_vehicle_specs, Plant, PlantOptions, TickInput};
@@ -81,6 +82,9 @@ pub fn fly_on_truth_with(
     plant.join(entry.id).entered.unwrap();
     let ticks = (sc.duration_s / plant.dt()).round() as u64;
     let mut log = Vec::new();
+    // plans off the loop as the node runs them, waiting for each due plan
+    // as long as it takes (the run is then the same on any machine)
+    let mut planner = PlannerPort::new(std::time::Duration::from_secs(3600));
     for _ in 0..ticks {
         let t = plant.time();
         let s = plant.world().body(entry.id).unwrap().state;
@@ -90,7 +94,9 @@ pub fn fly_on_truth_with(
             "the truth estimator gets the true state"
         );
         before_tick(t, &mut onboard);
+        planner.before_step(&mut onboard, t);
         let out = onboard.step(&frame);
+        planner.after_step(&mut onboard);
         assert!(
             matches!(out.command, ActuatorCommand::Rotors { .. }),
             "a multirotor onboard sent a non-rotor command: {:?}",

@@ -411,6 +411,57 @@ impl Default for EstimationConfig {
     }
 }
 
+/// The onboard planner's timing (`[planning]`): how long a plan takes to
+/// take effect, in simulated time, and how long a lockstep agent may wait
+/// for a planner that is slower than that.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlanningConfig {
+    /// Simulated planning latency, s: a plan asked for at `t` (a
+    /// `fly_waypoints` or `roll_pass` command) starts at `t + latency_s`
+    /// from the reference state at that time, and takes effect at the first
+    /// control tick at or after it; until then the robot keeps its current
+    /// reference. Fixed, so that lockstep runs stay reproducible.
+    pub latency_s: f64,
+    /// Longest wall time, s, a lockstep agent waits at the due tick for a
+    /// plan its worker has not finished; past it the plan is refused
+    /// (counted as missed) and the robot keeps what it was doing. Below the
+    /// plant's `sim.tick_timeout_ms`, so that the wait never costs a tick.
+    pub lockstep_wait_max_s: f64,
+}
+
+impl Default for PlanningConfig {
+    fn default() -> Self {
+        Self {
+            latency_s: 0.2,
+            lockstep_wait_max_s: 0.5,
+        }
+    }
+}
+
+impl PlanningConfig {
+    /// Bounds: a latency in (0, 10] s and a wait in [0, tick timeout).
+    pub fn validate(&self, tick_timeout_ms: u64) -> Result<(), String> {
+        if !(self.latency_s.is_finite() && self.latency_s > 0.0 && self.latency_s <= 10.0) {
+            return Err(format!(
+                "planning.latency_s must be in (0, 10] s, got {}",
+                self.latency_s
+            ));
+        }
+        let timeout_s = tick_timeout_ms as f64 / 1000.0;
+        if !(self.lockstep_wait_max_s.is_finite()
+            && self.lockstep_wait_max_s >= 0.0
+            && self.lockstep_wait_max_s < timeout_s)
+        {
+            return Err(format!(
+                "planning.lockstep_wait_max_s must be in [0, sim.tick_timeout_ms = {timeout_s} s), got {}",
+                self.lockstep_wait_max_s
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// One vehicle of the scenario.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -531,6 +582,9 @@ pub struct Scenario {
     pub faults: crate::faults::FaultsConfig,
     #[serde(default)]
     pub estimation: EstimationConfig,
+    /// The onboard planner's latency and lockstep wait.
+    #[serde(default)]
+    pub planning: PlanningConfig,
     #[serde(default)]
     pub world: WorldConfig,
     #[serde(default)]
@@ -650,6 +704,7 @@ impl Scenario {
     fn validate(&self, origin: &Path) -> Result<(), ScenarioError> {
         let checked = self
             .check_sim()
+            .and_then(|()| self.planning.validate(self.sim.tick_timeout_ms))
             .and_then(|()| self.check_vehicles())
             .and_then(|()| self.check_ground())
             .and_then(|()| {
