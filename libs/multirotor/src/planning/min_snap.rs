@@ -48,7 +48,7 @@
 //! flight in dense indoor environments", §3): each segment is parametrised
 //! by its endpoint derivatives `0..r−1` (shared between neighbours, so
 //! continuity up to `r−1` is built in), `J = Σ zᵀ R_i z` with
-//! `R_i = T̂^{1−2r} D A₀⁻ᵀ Q_r A₀⁻¹ D` ([`node_hessian`]).
+//! `R_i = T̂^{1−2r} D A₀⁻ᵀ Q_r A₀⁻¹ D` ([`closed_form`]).
 //!
 //! * **Closed form** (the special case without inequality constraints,
 //!   used by [`SolverChoice::Auto`], and always for the yaw, which no
@@ -60,7 +60,11 @@
 //!   node derivatives of the three position axes are the decision
 //!   variables, measured from the closed-form optimum; snap continuity
 //!   goes into a zero cone, box bounds into the nonnegative cone and norm
-//!   bounds into second-order cones.
+//!   bounds into second-order cones. The sampled bounds enter by
+//!   constraint generation: only those violated or nearly active at the
+//!   current solution, so a request whose closed-form optimum already
+//!   meets every sampled bound needs no Clarabel solve at all, and the
+//!   others a QP with a few rows instead of thousands.
 //!
 //! # Sampled constraints
 //!
@@ -79,8 +83,9 @@
 
 use super::basis::OrderData;
 use super::error::{ConstraintFamily, PlanError};
+use super::minco::OrderProblem;
 use super::node_qp::NodeQp;
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
 use swarm_proto::trajectory::{Segment, Trajectory};
 
@@ -547,26 +552,6 @@ pub(super) fn derivative_scales(od: &OrderData, th: &[f64]) -> Vec<Vec<f64>> {
         .collect()
 }
 
-/// Cost matrix over all node derivatives `z` (entry `node·r + q`) of one
-/// axis (Richter, Bry & Roy 2013, §3): `J = zᵀ H z` with
-/// `H = Σ_i T̂_i^{1−2r} D_i A₀⁻ᵀ Q_r A₀⁻¹ D_i` on the segment's `2r` entries
-/// (`D_i = diag(d_i)`, see [`derivative_scales`]).
-pub(super) fn node_hessian(od: &OrderData, th: &[f64], dscales: &[Vec<f64>]) -> DMatrix<f64> {
-    let (r, nc) = (od.r, od.nc);
-    let nz = r * (th.len() + 1);
-    let mut h = DMatrix::<f64>::zeros(nz, nz);
-    for (i, t) in th.iter().enumerate() {
-        let f = t.powi(1 - 2 * r as i32);
-        let d = &dscales[i];
-        for a in 0..nc {
-            for b in 0..nc {
-                h[(i * r + a, i * r + b)] += f * d[a] * od.w[(a, b)] * d[b];
-            }
-        }
-    }
-    h
-}
-
 /// Scaled monomial coefficients `ĉ_i = A₀⁻¹ D_i z_i` of every segment,
 /// concatenated, from the node derivatives `z` of one axis.
 pub(super) fn coefficients_from_nodes(od: &OrderData, dscales: &[Vec<f64>], z: &[f64]) -> Vec<f64> {
@@ -581,47 +566,28 @@ pub(super) fn coefficients_from_nodes(od: &OrderData, dscales: &[Vec<f64>], z: &
 
 /// Closed-form (Richter, Bry & Roy 2013) solution of the equality-only QP
 /// for one or more axes sharing the same fixed/free pattern:
-/// `H_ff z_f = −H_fF z_F` (Cholesky of the reduced Hessian). Returns the
-/// scaled coefficients of every segment, concatenated, per axis.
+/// `H_ff z_f = −H_fF z_F`, with `J = zᵀ H z`,
+/// `H = Σ_i T̂_i^{1−2r} D_i A₀⁻ᵀ Q_r A₀⁻¹ D_i` on the segment's `2r` node
+/// derivatives (`D_i = diag(d_i)`, see [`derivative_scales`]). `H_ff` couples
+/// only neighbouring nodes: it is solved by the band Cholesky factorisation
+/// of [`super::minco`], `O(M)`. Returns the scaled coefficients of every
+/// segment, concatenated, per axis.
 pub(super) fn closed_form(
     od: &OrderData,
     th: &[f64],
     tables: &[NodeTable],
 ) -> Result<Vec<Vec<f64>>, PlanError> {
-    let nz = od.r * (th.len() + 1);
-    let dscales = derivative_scales(od, th);
-    let h = node_hessian(od, th, &dscales);
-    let pattern = &tables[0];
-    let free: Vec<usize> = (0..nz).filter(|&k| pattern[k].is_none()).collect();
-    let fixed: Vec<usize> = (0..nz).filter(|&k| pattern[k].is_some()).collect();
-    let chol = if free.is_empty() {
-        None
-    } else {
-        let hff = h.select_rows(&free).select_columns(&free);
-        Some(hff.cholesky().ok_or_else(|| {
+    let (_, sol) = OrderProblem::new(od.r, tables.to_vec())
+        .optimum(th)
+        .map_err(|_| {
             PlanError::Solver(
                 "closed-form reduced Hessian is not positive definite (no yaw given?)".into(),
             )
-        })?)
-    };
-    let hf_fixed = h.select_rows(&free).select_columns(&fixed);
-    let mut out = Vec::with_capacity(tables.len());
-    for table in tables {
-        let mut z = vec![0.0; nz];
-        let mut zf_fixed = DVector::<f64>::zeros(fixed.len());
-        for (m, &k) in fixed.iter().enumerate() {
-            let v = table[k].unwrap_or(0.0);
-            z[k] = v;
-            zf_fixed[m] = v;
-        }
-        if let Some(ch) = &chol {
-            let rhs = -(&hf_fixed * zf_fixed);
-            let zf = ch.solve(&rhs);
-            for (m, &k) in free.iter().enumerate() {
-                z[k] = zf[m];
-            }
-        }
-        out.push(coefficients_from_nodes(od, &dscales, &z));
-    }
-    Ok(out)
+        })?;
+    let dscales = derivative_scales(od, th);
+    Ok(sol
+        .z
+        .iter()
+        .map(|z| coefficients_from_nodes(od, &dscales, z))
+        .collect())
 }

@@ -19,7 +19,7 @@
 //!
 //! with `z_i` the `2r` derivatives of its two nodes and `W = A₀⁻ᵀ Q_r A₀⁻¹`
 //! the cost of the Hermite basis on `[0, 1]` ([`super::basis`]; (1) is
-//! [`super::min_snap::node_hessian`] written entrywise). The optimum over
+//! [`super::min_snap::closed_form`] written entrywise). The optimum over
 //! the free derivatives `z_f` solves
 //!
 //! ```text
@@ -94,6 +94,17 @@ impl BandCholesky {
         i * (self.b + 1) + (j + self.b - i)
     }
 
+    /// Half-bandwidth `b`.
+    pub(super) fn bandwidth(&self) -> usize {
+        self.b
+    }
+
+    /// `A[i][j]` for `j ≤ i`, `i − j ≤ b` (before [`Self::factor`]; the
+    /// factor `L` after it).
+    pub(super) fn get(&self, i: usize, j: usize) -> f64 {
+        self.band[self.at(i, j)]
+    }
+
     /// `A[i][j] += v` for `j ≤ i`, `i − j ≤ b` (the lower triangle).
     pub(super) fn add_lower(&mut self, i: usize, j: usize, v: f64) {
         let k = self.at(i, j);
@@ -162,7 +173,7 @@ pub(super) struct OrderProblem {
 }
 
 impl OrderProblem {
-    fn new(r: usize, tables: Vec<NodeTable>) -> Self {
+    pub(super) fn new(r: usize, tables: Vec<NodeTable>) -> Self {
         let mut var_of = vec![None; tables[0].len()];
         let mut n_free = 0;
         for (k, v) in tables[0].iter().enumerate() {
@@ -179,13 +190,10 @@ impl OrderProblem {
         }
     }
 
-    /// `Σ_axes J` and `∂/∂T̂_i` of it, Eqs. (1)–(3), for the
-    /// nondimensional durations `th`.
-    fn cost_and_gradient(
-        &self,
-        th: &[f64],
-        grad: &mut [f64],
-    ) -> Result<(f64, NodeSolution), PlanError> {
+    /// `H_ff` (unfactored, band) and the right-hand sides `−H_fF z_F` of
+    /// every axis (concatenated) of Eq. (2) for the nondimensional
+    /// durations `th`.
+    fn reduced_system(&self, th: &[f64]) -> (BandCholesky, Vec<f64>) {
         let (r, nc) = (self.od.r, self.od.nc);
         let n_axes = self.tables.len();
         let mut hff = BandCholesky::zeros(self.n_free, nc - 1);
@@ -212,9 +220,45 @@ impl OrderProblem {
                 }
             }
         }
+        (hff, rhs)
+    }
+
+    /// The optimum of Eq. (2) for the nondimensional durations `th`, and
+    /// `H_ff` before its factorisation (the Hessian of the QP of
+    /// [`super::node_qp`]). `O(M r³)`.
+    pub(super) fn optimum(&self, th: &[f64]) -> Result<(BandCholesky, NodeSolution), PlanError> {
+        let mut grad = vec![0.0; th.len()];
+        let (hff, rhs) = self.reduced_system(th);
+        let raw = hff.clone();
+        let (_, sol) = self.solve_system(th, hff, rhs, &mut grad)?;
+        Ok((raw, sol))
+    }
+
+    /// `Σ_axes J` and `∂/∂T̂_i` of it, Eqs. (1)–(3), for the
+    /// nondimensional durations `th`.
+    fn cost_and_gradient(
+        &self,
+        th: &[f64],
+        grad: &mut [f64],
+    ) -> Result<(f64, NodeSolution), PlanError> {
+        let (hff, rhs) = self.reduced_system(th);
+        self.solve_system(th, hff, rhs, grad)
+    }
+
+    /// Eqs. (2)–(3) from the assembled system of [`Self::reduced_system`].
+    fn solve_system(
+        &self,
+        th: &[f64],
+        mut hff: BandCholesky,
+        mut rhs: Vec<f64>,
+        grad: &mut [f64],
+    ) -> Result<(f64, NodeSolution), PlanError> {
+        let (r, nc) = (self.od.r, self.od.nc);
+        let n_axes = self.tables.len();
+        let exponent = |a: usize, b: usize| 1 - 2 * r as i32 + (a % r + b % r) as i32;
         if self.n_free > 0 && !hff.factor() {
             return Err(PlanError::Solver(
-                "time refinement: reduced Hessian is not positive definite".into(),
+                "reduced Hessian is not positive definite".into(),
             ));
         }
         let mut cost = 0.0;
@@ -747,6 +791,62 @@ mod tests {
         (new.final_objective, old.final_objective)
     }
 
+    /// The benchmark helix (10 segments 0.6 rad apart on a 2 m radius,
+    /// 2 m/s and 3 m/s² as constraints, `k_T = 1`): no limit binds at the
+    /// optimum of `J + k_T Σ T`, so the refined plan must be that optimum.
+    /// Pins a failure where the QP at those times (every bound inactive)
+    /// stopped without a solution, the optimum was dropped as infeasible
+    /// and the refinement returned four times the reference's `F`.
+    #[test]
+    fn helix_refinement_reaches_the_unconstrained_optimum() {
+        let waypoints: Vec<Waypoint> = (0..=10)
+            .map(|j| {
+                let a = j as f64 * 0.6;
+                let mut w = Waypoint::new([2.0 * a.cos(), 2.0 * a.sin(), 1.0 + 0.1 * j as f64]);
+                if j == 0 {
+                    w.yaw_rad = Some(0.0);
+                }
+                w
+            })
+            .collect();
+        let req = PlanRequest {
+            waypoints: waypoints.clone(),
+            v_max_m_s: Some(2.0),
+            a_max_m_s2: Some(3.0),
+            refine_times: true,
+            ..Default::default()
+        };
+        let rep = plan(&req).unwrap().refinement.unwrap();
+        let mut yaw_rad = vec![None; 11];
+        yaw_rad[0] = Some(0.0);
+        let free = MinSnapProblem {
+            points_m: waypoints.iter().map(|w| w.p_m).collect(),
+            fixed: vec![true; 11],
+            yaw_rad,
+            boundary: BoundaryConditions::default(),
+            constraints: Constraints::default(),
+            samples_per_segment: req.samples_per_segment,
+            yaw_weight: req.yaw_weight,
+            solver: SolverChoice::Auto,
+        };
+        let obj = TimeObjective::new(&free, &rep.initial_times_s, req.refine.k_t);
+        let opts = RefineOptions {
+            max_iterations: 500,
+            rel_tol: 0.0,
+            ..req.refine
+        };
+        let optimum = minimise(&obj, &rep.initial_times_s, &opts)
+            .unwrap()
+            .objective;
+        assert!(
+            rep.final_objective <= optimum * (1.0 + 1e-5),
+            "{} vs the unconstrained optimum {optimum}",
+            rep.final_objective
+        );
+        let old = reference_plan(&req).unwrap().refinement.unwrap();
+        assert!(rep.final_objective <= old.final_objective * 1.001);
+    }
+
     /// Time-scaling mode (the reference evaluates `J` in closed form, fast
     /// enough for a debug build): the default time weight, and a heavy one
     /// that makes the limits bind.
@@ -760,11 +860,11 @@ mod tests {
         }
     }
 
-    /// Constraint mode: the reference needs a QP per evaluation (about a
-    /// minute per request in a release build), so it runs on demand:
-    /// `cargo test --release -p swarm-multirotor --lib reference_constraints -- --ignored --nocapture`.
+    /// Constraint mode (the reference solves a constrained QP per
+    /// evaluation, over a thousand per request; with constraint generation
+    /// most need no Clarabel solve): the default time weight, and a heavy
+    /// one that makes the limits bind.
     #[test]
-    #[ignore = "slow: minutes of the reference refinement"]
     fn refined_objective_is_no_higher_than_the_reference_constraints() {
         for (k, mut req) in ten_segment_requests().into_iter().enumerate() {
             let (new, old) = no_higher_than_the_reference(k, &req);

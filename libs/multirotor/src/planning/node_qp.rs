@@ -15,7 +15,7 @@
 //! three axes (27 per axis for 11 fixed waypoints at rest at both ends),
 //! instead of all `2r` monomial coefficients of every segment with
 //! explicit waypoint and continuity rows. With the cost
-//! `J = zᵀ H z` ([`super::min_snap::node_hessian`]), `z_f = S (y₀ + δ)`,
+//! `J = zᵀ H z` ([`super::min_snap::closed_form`]), `z_f = S (y₀ + δ)`,
 //! `S = diag(H_ff)^{−1/2}` (Jacobi scaling: a unit diagonal whatever the
 //! segment durations) and `y₀` the unconstrained optimum
 //! (`H_ff z_f* = −H_fF z_F`, the closed form), the QP is
@@ -42,20 +42,43 @@
 //! The yaw is not part of this QP: it is decoupled from every constraint
 //! and solved in closed form by the caller.
 //!
+//! # Constraint generation
+//!
+//! Of the `K` samples per segment and family only a few bind at the
+//! optimum, so the rows enter the QP on demand (constraint generation, the
+//! outer approximation of Kelley's cutting-plane method, "The cutting-plane
+//! method for solving convex programs", J. SIAM 8(4), 1960; close to the
+//! working set of the active-set methods of Nocedal & Wright, *Numerical
+//! Optimization*, 2nd ed., ch. 16, which also only grows): every sampled bound
+//! is evaluated directly at the current solution (the unconstrained optimum
+//! `δ = 0` first, in `O(M)`); when none is violated that solution is the
+//! optimum of the full QP and Clarabel is not called at all. Otherwise the
+//! violated samples, and those within 2 % of their bound, join the QP and
+//! Clarabel solves it; repeat until no sample outside the QP is violated
+//! (relative `10⁻⁹`). Each QP is a relaxation of the full one: its cost is
+//! a lower bound and its infeasibility proves the full problem infeasible,
+//! and the final solution satisfies every sample, so it is the optimum of
+//! the full QP with a fraction of its rows. After 12 rounds (never seen
+//! in the tests) every sample joins.
+//!
+//! `H_ff` couples only neighbouring nodes; it is built as a band matrix
+//! ([`super::minco::BandCholesky`]) and `y₀` comes from its band Cholesky
+//! factor, `O(M)`, as does the projection onto the snap-continuity rows.
+//!
 //! Because an interior-point solution meets the equalities only to the
 //! solver tolerance, `δ` is projected onto the snap-continuity rows
 //! (`δ ← δ − Aᵀ(AAᵀ)⁻¹(Aδ − b)`); waypoints and lower-order continuity hold
 //! exactly by construction.
 
 use super::basis::{deriv_row, OrderData};
-use super::error::PlanError;
+use super::error::{ConstraintFamily, PlanError};
 use super::min_snap::{
-    coefficients_from_nodes, derivative_scales, node_hessian, Constraints, LimitNorm,
-    MinSnapProblem, NodeTable, Scaling, SolveMethod, SolverStats,
+    coefficients_from_nodes, derivative_scales, BoxBounds, Constraints, LimitNorm, MinSnapProblem,
+    NodeTable, Scaling, SolveMethod, SolverChoice, SolverStats,
 };
+use super::minco::{BandCholesky, OrderProblem};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
-use nalgebra::{DMatrix, DVector};
 use swarm_core::G;
 
 /// Affine function `Σ_k vals_k · y[cols_k] + off` of the QP variables.
@@ -135,6 +158,55 @@ impl Row {
     }
 }
 
+/// Relative violation (of the bound) above which a sampled constraint left
+/// out of the QP counts as violated.
+const FEASIBILITY_TOL: f64 = 1e-9;
+/// Relative margin below which a sampled constraint joins the QP once a
+/// violation was found (nearly active ones join too: fewer rounds).
+const NEAR_ACTIVE: f64 = 0.02;
+/// Rounds of constraint generation before every sample joins the QP.
+const MAX_ROUNDS: usize = 12;
+
+/// The cone of an [`Item`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum ItemCone {
+    /// Every slack nonnegative (per-axis bounds, the box).
+    Nonnegative,
+    /// `s₀ ≥ ‖(s₁, …)‖` (norm bounds, thrust, corridor).
+    SecondOrder,
+}
+
+/// The rows and the cone of one [`Sample`].
+#[derive(Debug, Clone)]
+struct Item {
+    rows: Vec<Row>,
+    cone: ItemCone,
+}
+
+impl Item {
+    fn soc(rows: Vec<Row>) -> Self {
+        Self {
+            rows,
+            cone: ItemCone::SecondOrder,
+        }
+    }
+
+    fn nonnegative(rows: Vec<Row>) -> Self {
+        Self {
+            rows,
+            cone: ItemCone::Nonnegative,
+        }
+    }
+}
+
+/// One sampled inequality: `family` at `s = j/K` of segment `seg`.
+#[derive(Debug, Clone, Copy)]
+struct Sample {
+    family: ConstraintFamily,
+    seg: usize,
+    j: usize,
+}
+
 /// Result of one Clarabel solve: scaled monomial coefficients per axis.
 type QpOutput = (Vec<Vec<f64>>, SolverStats);
 
@@ -153,7 +225,8 @@ pub(super) struct NodeQp<'a> {
     od: &'a OrderData,
     tables: &'a [NodeTable; 3],
     dscales: Vec<Vec<f64>>,
-    h: DMatrix<f64>,
+    /// `H_ff` of one axis (band, unfactored; the same for the three axes).
+    hff: BandCholesky,
     /// Node-derivative index (`node·r + q`) of each free variable of an
     /// axis; the pattern is the same for the three axes.
     free: Vec<usize>,
@@ -174,17 +247,17 @@ impl<'a> NodeQp<'a> {
         tables: &'a [NodeTable; 3],
     ) -> Result<Self, PlanError> {
         let dscales = derivative_scales(od, th);
-        let h = node_hessian(od, th, &dscales);
-        let nz = h.nrows();
+        // H_ff (band) and z* = the closed form, O(M) (super::minco)
+        let (hff, opt) = OrderProblem::new(od.r, tables.to_vec()).optimum(th)?;
+        let nz = tables[0].len();
         let free: Vec<usize> = (0..nz).filter(|&k| tables[0][k].is_none()).collect();
         let mut var_of = vec![None; nz];
         for (m, &k) in free.iter().enumerate() {
             var_of[k] = Some(m);
         }
-        let scale = free
-            .iter()
-            .map(|&k| {
-                let d = h[(k, k)];
+        let scale = (0..free.len())
+            .map(|m| {
+                let d = hff.get(m, m);
                 if d > 0.0 {
                     1.0 / d.sqrt()
                 } else {
@@ -192,26 +265,10 @@ impl<'a> NodeQp<'a> {
                 }
             })
             .collect::<Vec<f64>>();
-        // y₀ = S⁻¹ z_f*, z_f* = −H_ff⁻¹ H_fF z_F (the closed form)
+        // y₀ = S⁻¹ z_f*
         let mut y0 = Vec::with_capacity(3 * free.len());
-        if !free.is_empty() {
-            let fixed: Vec<usize> = (0..nz).filter(|&k| tables[0][k].is_some()).collect();
-            let chol = h
-                .select_rows(&free)
-                .select_columns(&free)
-                .cholesky()
-                .ok_or_else(|| {
-                    PlanError::Solver("reduced Hessian is not positive definite".into())
-                })?;
-            let h_ff_fixed = h.select_rows(&free).select_columns(&fixed);
-            for table in tables {
-                let z_fixed = DVector::from_iterator(
-                    fixed.len(),
-                    fixed.iter().map(|&k| table[k].unwrap_or(0.0)),
-                );
-                let z_free = chol.solve(&(-(&h_ff_fixed * z_fixed)));
-                y0.extend(z_free.iter().zip(&scale).map(|(z, s)| z / s));
-            }
+        for z in &opt.z {
+            y0.extend(free.iter().zip(&scale).map(|(&k, s)| z[k] / s));
         }
         Ok(Self {
             p,
@@ -220,7 +277,7 @@ impl<'a> NodeQp<'a> {
             od,
             tables,
             dscales,
-            h,
+            hff,
             free,
             var_of,
             scale,
@@ -318,66 +375,81 @@ impl<'a> NodeQp<'a> {
         (rows, ranges)
     }
 
-    /// Inequality rows and their cones for the set `cons`.
-    fn inequality_rows(&self, cons: &Constraints) -> (Vec<Row>, Vec<SupportedConeT<f64>>) {
-        let mut rows: Vec<Row> = Vec::new();
-        let mut cones = Vec::new();
+    /// Every sampled inequality of `cons`, family by family.
+    fn sample_list(&self, cons: &Constraints) -> Vec<Sample> {
+        let k = self.p.samples_per_segment.max(1);
+        let mut out = Vec::new();
+        for family in cons.families() {
+            let both_ends = family == ConstraintFamily::Corridor;
+            for (seg, s) in self.samples(both_ends) {
+                let j = (s * k as f64).round() as usize;
+                out.push(Sample { family, seg, j });
+            }
+        }
+        out
+    }
+
+    /// Nondimensional bounds of `cons`: speed, acceleration, specific
+    /// thrust and gravity, corridor radius.
+    fn bounds(&self, cons: &Constraints) -> [f64; 5] {
         let (l, t) = (self.sc.l_ref, self.sc.t_ref);
-        let samples = self.samples(false);
-        let limit = |q: usize, bound: f64, rows: &mut Vec<Row>, cones: &mut Vec<_>| {
-            let mut count = 0;
-            for &(i, s) in &samples {
-                let g = self.derivative3(i, s, q);
-                match cons.norm {
-                    LimitNorm::Euclidean => {
-                        rows.push(Row::constant(bound));
-                        rows.extend(g.iter().map(Row::slack_is));
-                        cones.push(SupportedConeT::SecondOrderConeT(4));
+        [
+            cons.v_max_m_s.unwrap_or(0.0) * t / l,
+            cons.a_max_m_s2.unwrap_or(0.0) * t * t / l,
+            cons.thrust.map_or(0.0, |th| th.max_specific_thrust()) * t * t / l,
+            G * t * t / l,
+            cons.corridor_half_width_m.unwrap_or(0.0) / l,
+        ]
+    }
+
+    /// The corridor's segment `seg`: its start (nondimensional) and the
+    /// basis of the plane perpendicular to it.
+    fn corridor_line(&self, seg: usize) -> ([f64; 3], Vec<[f64; 3]>) {
+        let l = self.sc.l_ref;
+        let at = |p: [f64; 3]| [0, 1, 2].map(|a| (p[a] - self.sc.center[a]) / l);
+        let a0 = at(self.p.points_m[seg]);
+        let a1 = at(self.p.points_m[seg + 1]);
+        (a0, perpendicular_basis([0, 1, 2].map(|a| a1[a] - a0[a])))
+    }
+
+    /// The rows and cone of `smp` (Clarabel's `A δ + s = b`, `s ∈ K`).
+    fn item(&self, cons: &Constraints, smp: &Sample) -> Item {
+        let k = self.p.samples_per_segment.max(1);
+        let s = smp.j as f64 / k as f64;
+        let [v_b, a_b, t_b, g_hat, w] = self.bounds(cons);
+        let limit = |q: usize, bound: f64| {
+            let g = self.derivative3(smp.seg, s, q);
+            match cons.norm {
+                LimitNorm::Euclidean => {
+                    let mut rows = vec![Row::constant(bound)];
+                    rows.extend(g.iter().map(Row::slack_is));
+                    Item::soc(rows)
+                }
+                LimitNorm::PerAxis => {
+                    let mut rows = Vec::with_capacity(6);
+                    for ga in &g {
+                        rows.push(Row::at_most(ga, bound));
+                        rows.push(Row::at_least(ga, -bound));
                     }
-                    LimitNorm::PerAxis => {
-                        for ga in &g {
-                            rows.push(Row::at_most(ga, bound));
-                            rows.push(Row::at_least(ga, -bound));
-                            count += 2;
-                        }
-                    }
+                    Item::nonnegative(rows)
                 }
             }
-            if count > 0 {
-                cones.push(SupportedConeT::NonnegativeConeT(count));
-            }
         };
-        if let Some(v) = cons.v_max_m_s {
-            limit(1, v * t / l, &mut rows, &mut cones);
-        }
-        if let Some(a) = cons.a_max_m_s2 {
-            limit(2, a * t * t / l, &mut rows, &mut cones);
-        }
-        if let Some(th) = cons.thrust {
-            // ‖â + ĝ e_z‖ ≤ T_max/m (nondimensional)
-            let bound = th.max_specific_thrust() * t * t / l;
-            let g_hat = G * t * t / l;
-            for &(i, s) in &samples {
-                let [ax, ay, mut az] = self.derivative3(i, s, 2);
+        match smp.family {
+            ConstraintFamily::Velocity => limit(1, v_b),
+            ConstraintFamily::Acceleration => limit(2, a_b),
+            ConstraintFamily::Thrust => {
+                // ‖â + ĝ e_z‖ ≤ T_max/m (nondimensional)
+                let [ax, ay, mut az] = self.derivative3(smp.seg, s, 2);
                 az.off += g_hat;
-                rows.push(Row::constant(bound));
+                let mut rows = vec![Row::constant(t_b)];
                 rows.extend([&ax, &ay, &az].map(Row::slack_is));
-                cones.push(SupportedConeT::SecondOrderConeT(4));
+                Item::soc(rows)
             }
-        }
-        if let Some(w) = cons.corridor_half_width_m {
-            let pts: Vec<[f64; 3]> = self
-                .p
-                .points_m
-                .iter()
-                .map(|p| [0, 1, 2].map(|a| (p[a] - self.sc.center[a]) / l))
-                .collect();
-            for &(i, s) in &self.samples(true) {
-                let g = self.derivative3(i, s, 0);
-                let a0 = pts[i];
-                let d = [0, 1, 2].map(|a| pts[i + 1][a] - a0[a]);
-                let basis = perpendicular_basis(d);
-                rows.push(Row::constant(w / l));
+            ConstraintFamily::Corridor => {
+                let g = self.derivative3(smp.seg, s, 0);
+                let (a0, basis) = self.corridor_line(smp.seg);
+                let mut rows = vec![Row::constant(w)];
                 for e in &basis {
                     // e·(p̂ − â₀)
                     let mut f = Affine {
@@ -389,21 +461,125 @@ impl<'a> NodeQp<'a> {
                     }
                     rows.push(Row::slack_is(&f));
                 }
-                cones.push(SupportedConeT::SecondOrderConeT(1 + basis.len()));
+                Item::soc(rows)
             }
-        }
-        if let Some(bx) = cons.workspace_box {
-            let mut count = 0;
-            for &(i, s) in &samples {
-                for (a, ga) in self.derivative3(i, s, 0).iter().enumerate() {
-                    rows.push(Row::at_most(ga, (bx.max_m[a] - self.sc.center[a]) / l));
-                    rows.push(Row::at_least(ga, (bx.min_m[a] - self.sc.center[a]) / l));
-                    count += 2;
+            ConstraintFamily::WorkspaceBox => {
+                let bx = cons.workspace_box.unwrap_or(BoxBounds {
+                    min_m: [f64::NEG_INFINITY; 3],
+                    max_m: [f64::INFINITY; 3],
+                });
+                let (l, c) = (self.sc.l_ref, self.sc.center);
+                let mut rows = Vec::with_capacity(6);
+                for (a, ga) in self.derivative3(smp.seg, s, 0).iter().enumerate() {
+                    rows.push(Row::at_most(ga, (bx.max_m[a] - c[a]) / l));
+                    rows.push(Row::at_least(ga, (bx.min_m[a] - c[a]) / l));
                 }
+                Item::nonnegative(rows)
             }
-            cones.push(SupportedConeT::NonnegativeConeT(count));
         }
-        (rows, cones)
+    }
+
+    /// Every node derivative of the three axes (nondimensional) at `δ`.
+    fn nodes(&self, delta: &[f64]) -> [Vec<f64>; 3] {
+        let nf = self.nf();
+        [0, 1, 2].map(|a| {
+            let mut z: Vec<f64> = self.tables[a].iter().map(|v| v.unwrap_or(0.0)).collect();
+            for (m, &k) in self.free.iter().enumerate() {
+                z[k] = self.scale[m] * (self.y0[a * nf + m] + delta[a * nf + m]);
+            }
+            z
+        })
+    }
+
+    /// The `q`-th nondimensional derivative of the three axes at
+    /// `s = j/K` of segment `seg`, from the node derivatives `z`
+    /// (`hermite[q][j]`: the Hermite row of [`Self::hermite_rows`]).
+    fn value(
+        &self,
+        hermite: &[Vec<Vec<f64>>],
+        z: &[Vec<f64>; 3],
+        seg: usize,
+        j: usize,
+        q: usize,
+    ) -> [f64; 3] {
+        let (r, nc) = (self.od.r, self.od.nc);
+        let f = self.th[seg].powi(-(q as i32));
+        let h = &hermite[q][j];
+        [0, 1, 2].map(|a| {
+            (0..nc)
+                .map(|k| h[k] * self.dscales[seg][k] * z[a][seg * r + k])
+                .sum::<f64>()
+                * f
+        })
+    }
+
+    /// `hermite[q][j][k] = Σ_c row_q(j/K)[c] A₀⁻¹[c][k]`, `q = 0, 1, 2`.
+    fn hermite_rows(&self) -> Vec<Vec<Vec<f64>>> {
+        let k = self.p.samples_per_segment.max(1);
+        let nc = self.od.nc;
+        let mut row = vec![0.0; nc];
+        (0..3)
+            .map(|q| {
+                (0..=k)
+                    .map(|j| {
+                        deriv_row(nc, q, j as f64 / k as f64, &mut row);
+                        (0..nc)
+                            .map(|m| (q..nc).map(|c| row[c] * self.od.a0_inv[(c, m)]).sum())
+                            .collect()
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// How far inside its bound `smp` is at the node derivatives `z`,
+    /// relative to the bound (negative: violated). The same quantities as
+    /// the rows of [`Self::item`], evaluated directly.
+    fn margin(
+        &self,
+        cons: &Constraints,
+        hermite: &[Vec<Vec<f64>>],
+        z: &[Vec<f64>; 3],
+        smp: &Sample,
+    ) -> f64 {
+        let [v_b, a_b, t_b, g_hat, w] = self.bounds(cons);
+        let norm = |x: [f64; 3]| match cons.norm {
+            LimitNorm::Euclidean => (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt(),
+            LimitNorm::PerAxis => x[0].abs().max(x[1].abs()).max(x[2].abs()),
+        };
+        let rel = |bound: f64, x: f64| (bound - x) / bound.abs().max(f64::MIN_POSITIVE);
+        let (seg, j) = (smp.seg, smp.j);
+        match smp.family {
+            ConstraintFamily::Velocity => rel(v_b, norm(self.value(hermite, z, seg, j, 1))),
+            ConstraintFamily::Acceleration => rel(a_b, norm(self.value(hermite, z, seg, j, 2))),
+            ConstraintFamily::Thrust => {
+                let [x, y, zz] = self.value(hermite, z, seg, j, 2);
+                rel(t_b, (x * x + y * y + (zz + g_hat).powi(2)).sqrt())
+            }
+            ConstraintFamily::Corridor => {
+                let p = self.value(hermite, z, seg, j, 0);
+                let (a0, basis) = self.corridor_line(seg);
+                let d2: f64 = basis
+                    .iter()
+                    .map(|e| (0..3).map(|a| e[a] * (p[a] - a0[a])).sum::<f64>().powi(2))
+                    .sum();
+                rel(w, d2.sqrt())
+            }
+            ConstraintFamily::WorkspaceBox => {
+                let Some(bx) = cons.workspace_box else {
+                    return f64::INFINITY;
+                };
+                let (l, c) = (self.sc.l_ref, self.sc.center);
+                let p = self.value(hermite, z, seg, j, 0);
+                let half = (0..3)
+                    .map(|a| 0.5 * (bx.max_m[a] - bx.min_m[a]) / l)
+                    .fold(f64::INFINITY, f64::min);
+                let inside = (0..3)
+                    .map(|a| ((bx.max_m[a] - c[a]) / l - p[a]).min(p[a] - (bx.min_m[a] - c[a]) / l))
+                    .fold(f64::INFINITY, f64::min);
+                inside / half
+            }
+        }
     }
 
     /// `P = S H_ff S` (upper triangle, the same block for every axis); the
@@ -415,11 +591,12 @@ impl<'a> NodeQp<'a> {
             return CscMatrix::new_from_triplets(1, 1, vec![0], vec![0], vec![1.0]);
         }
         let (mut pi, mut pj, mut pv) = (Vec::new(), Vec::new(), Vec::new());
+        let b = self.hff.bandwidth();
         for a in 0..3 {
             let c0 = a * nf;
-            for (m, &km) in self.free.iter().enumerate() {
-                for (n, &kn) in self.free.iter().enumerate().skip(m) {
-                    let v = self.h[(km, kn)];
+            for n in 0..nf {
+                for m in n.saturating_sub(b)..=n {
+                    let v = self.hff.get(n, m);
                     if v != 0.0 {
                         pi.push(c0 + m);
                         pj.push(c0 + n);
@@ -431,20 +608,114 @@ impl<'a> NodeQp<'a> {
         CscMatrix::new_from_triplets(n_vars, n_vars, pi, pj, pv)
     }
 
-    /// Build and solve with Clarabel for the inequality set `cons`.
+    /// Solve for the inequality set `cons` by constraint generation
+    /// (module docs): the unconstrained optimum `δ = 0` when it meets every
+    /// sampled bound, otherwise Clarabel on the items found violated or
+    /// nearly active so far, until no item is violated.
     fn solve_once(&self, cons: &Constraints) -> Result<QpOutput, QpFailure> {
-        let n_vars = self.n_vars();
+        self.solve_generating(cons, true)
+    }
+
+    /// [`Self::solve_once`]; `generate = false` puts every sample into
+    /// the first QP (the formulation without constraint generation, for the
+    /// tests).
+    fn solve_generating(&self, cons: &Constraints, generate: bool) -> Result<QpOutput, QpFailure> {
+        let samples = self.sample_list(cons);
+        let hermite = self.hermite_rows();
         let (eq_rows, eq_ranges) = self.equality_rows();
-        let (ineq, ineq_cones) = self.inequality_rows(cons);
-        let mut cones = Vec::with_capacity(ineq_cones.len() + 1);
+        let nf = self.nf();
+        // the items in the QP so far, by sample
+        let mut items: Vec<Option<Item>> = vec![None; samples.len()];
+        let mut delta = vec![0.0; self.n_vars()];
+        let mut stats = SolverStats {
+            method: SolveMethod::ClosedForm,
+            qp_solves: 1,
+            iterations: 0,
+            clarabel_solve_time_s: 0.0,
+            variables: self.n_vars(),
+            equality_rows: eq_rows.len(),
+            cone_rows: 0,
+        };
+        // the general formulation always goes through Clarabel once
+        let mut force = self.p.solver == SolverChoice::Clarabel || !generate;
+        let mut round = if generate { 0 } else { MAX_ROUNDS };
+        loop {
+            let z = self.nodes(&delta);
+            let margins: Vec<f64> = samples
+                .iter()
+                .map(|smp| self.margin(cons, &hermite, &z, smp))
+                .collect();
+            let violated = margins
+                .iter()
+                .zip(&items)
+                .any(|(m, it)| it.is_none() && *m < -FEASIBILITY_TOL);
+            if !violated && !force {
+                break;
+            }
+            force = false;
+            // after MAX_ROUNDS (not seen): every sample
+            let threshold = if round < MAX_ROUNDS {
+                NEAR_ACTIVE
+            } else {
+                f64::INFINITY
+            };
+            for ((smp, m), it) in samples.iter().zip(&margins).zip(items.iter_mut()) {
+                if it.is_none() && *m < threshold {
+                    *it = Some(self.item(cons, smp));
+                }
+            }
+            let chosen: Vec<&Item> = items.iter().flatten().collect();
+            let (x, iterations, time_s, cone_rows) = self.clarabel(&eq_rows, &chosen)?;
+            delta = x;
+            for (a, range) in eq_ranges.iter().enumerate() {
+                let x = &mut delta[a * nf..(a + 1) * nf];
+                project_onto_equalities(x, a * nf, &eq_rows[range.clone()]);
+            }
+            stats.method = SolveMethod::Clarabel;
+            stats.iterations += iterations;
+            stats.clarabel_solve_time_s += time_s;
+            stats.cone_rows = cone_rows;
+            if threshold.is_infinite() {
+                break;
+            }
+            round += 1;
+        }
+        let dscales = &self.dscales;
+        let pos = self
+            .nodes(&delta)
+            .iter()
+            .map(|z| coefficients_from_nodes(self.od, dscales, z))
+            .collect();
+        Ok((pos, stats))
+    }
+
+    /// One Clarabel solve with the snap-continuity rows and the rows of
+    /// `items`: `δ`, iterations, Clarabel's solve time and the cone rows.
+    fn clarabel(
+        &self,
+        eq_rows: &[Row],
+        items: &[&Item],
+    ) -> Result<(Vec<f64>, u32, f64, usize), QpFailure> {
+        let n_vars = self.n_vars();
+        let mut cones: Vec<SupportedConeT<f64>> = Vec::with_capacity(items.len() + 1);
         if !eq_rows.is_empty() {
             cones.push(SupportedConeT::ZeroConeT(eq_rows.len()));
         }
-        cones.extend(ineq_cones);
+        for it in items {
+            let n = it.rows.len();
+            match (it.cone, cones.last_mut()) {
+                (ItemCone::Nonnegative, Some(SupportedConeT::NonnegativeConeT(k))) => *k += n,
+                (ItemCone::Nonnegative, _) => cones.push(SupportedConeT::NonnegativeConeT(n)),
+                (ItemCone::SecondOrder, _) => cones.push(SupportedConeT::SecondOrderConeT(n)),
+            }
+        }
         let pmat = self.hessian();
         let q = vec![0.0; n_vars];
         let (mut ai, mut aj, mut av, mut b) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        for (ri, row) in eq_rows.iter().chain(ineq.iter()).enumerate() {
+        let all_rows = eq_rows
+            .iter()
+            .chain(items.iter().flat_map(|it| it.rows.iter()));
+        for (ri, row) in all_rows.enumerate() {
             for (c, v) in row.cols.iter().zip(&row.vals) {
                 ai.push(ri);
                 aj.push(*c);
@@ -479,31 +750,12 @@ impl<'a> NodeQp<'a> {
             }
             s => return Err(QpFailure::Other(s)),
         }
-        let mut delta = sol.x.clone();
-        let nf = self.nf();
-        for (a, range) in eq_ranges.iter().enumerate() {
-            let x = &mut delta[a * nf..(a + 1) * nf];
-            project_onto_equalities(x, a * nf, &eq_rows[range.clone()]);
-        }
-        let stats = SolverStats {
-            method: SolveMethod::Clarabel,
-            qp_solves: 1,
-            iterations: sol.iterations,
-            clarabel_solve_time_s: sol.solve_time,
-            variables: n_vars,
-            equality_rows: eq_rows.len(),
-            cone_rows: m - eq_rows.len(),
-        };
-        let pos = (0..3)
-            .map(|a| {
-                let mut z: Vec<f64> = self.tables[a].iter().map(|v| v.unwrap_or(0.0)).collect();
-                for (m, &k) in self.free.iter().enumerate() {
-                    z[k] = self.scale[m] * (self.y0[a * nf + m] + delta[a * nf + m]);
-                }
-                coefficients_from_nodes(self.od, &self.dscales, &z)
-            })
-            .collect();
-        Ok((pos, stats))
+        Ok((
+            sol.x.clone(),
+            sol.iterations,
+            sol.solve_time,
+            m - eq_rows.len(),
+        ))
     }
 
     /// Solve; on failure, find the constraint families responsible by
@@ -583,26 +835,182 @@ fn perpendicular_basis(d: [f64; 3]) -> Vec<[f64; 3]> {
 }
 
 /// Minimal-norm correction of the variables `x` (columns `offset ..
-/// offset + x.len()` of the rows) onto the equality rows `A x = b`.
+/// offset + x.len()` of the rows) onto the equality rows `A x = b`:
+/// `x ← x + Aᵀ (AAᵀ)⁻¹ (b − A x)`. The rows (snap continuity, in node
+/// order) touch only the free derivatives of neighbouring nodes, so `AAᵀ`
+/// is a band matrix, factored by [`BandCholesky`] in `O(M)`.
 fn project_onto_equalities(x: &mut [f64], offset: usize, rows: &[Row]) {
     let m = rows.len();
     if m == 0 {
         return;
     }
-    let mut a = DMatrix::<f64>::zeros(m, x.len());
-    let mut res = DVector::<f64>::zeros(m);
-    for (ri, row) in rows.iter().enumerate() {
-        let mut ax = 0.0;
-        for (c, v) in row.cols.iter().zip(&row.vals) {
-            a[(ri, c - offset)] = *v;
-            ax += v * x[c - offset];
+    let span = |row: &Row| {
+        let lo = row.cols.iter().copied().min().unwrap_or(usize::MAX);
+        let hi = row.cols.iter().copied().max().unwrap_or(0);
+        (lo, hi)
+    };
+    let spans: Vec<(usize, usize)> = rows.iter().map(span).collect();
+    // half-bandwidth of AAᵀ: the farthest earlier row whose columns overlap
+    let mut b = 0;
+    for (i, &(lo, _)) in spans.iter().enumerate() {
+        for (k, &(_, hi)) in spans.iter().enumerate().take(i) {
+            if hi >= lo {
+                b = b.max(i - k);
+                break;
+            }
         }
-        res[ri] = row.rhs - ax;
     }
-    if let Some(ch) = (&a * a.transpose()).cholesky() {
-        let dx = a.transpose() * ch.solve(&res);
-        for (xk, d) in x.iter_mut().zip(dx.iter()) {
-            *xk += d;
+    let dot = |r: &Row, q: &Row| -> f64 {
+        let mut acc = 0.0;
+        for (c, v) in r.cols.iter().zip(&r.vals) {
+            if let Some(k) = q.cols.iter().position(|d| d == c) {
+                acc += v * q.vals[k];
+            }
+        }
+        acc
+    };
+    let mut aat = BandCholesky::zeros(m, b);
+    let mut res = vec![0.0; m];
+    for (i, row) in rows.iter().enumerate() {
+        let lo = i.saturating_sub(b);
+        for (k, other) in rows.iter().enumerate().take(i + 1).skip(lo) {
+            aat.add_lower(i, k, dot(row, other));
+        }
+        let ax: f64 = row
+            .cols
+            .iter()
+            .zip(&row.vals)
+            .map(|(c, v)| v * x[c - offset])
+            .sum();
+        res[i] = row.rhs - ax;
+    }
+    if aat.factor() {
+        aat.solve(&mut res);
+        for (row, w) in rows.iter().zip(&res) {
+            for (c, v) in row.cols.iter().zip(&row.vals) {
+                x[c - offset] += v * w;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::basis::OrderData;
+    use super::super::min_snap::{
+        position_tables, BoundaryConditions, Constraints, LimitNorm, MinSnapProblem, Scaling,
+        SolverChoice, ThrustLimit, POSITION_ORDER,
+    };
+    use super::*;
+
+    /// 10 segments of 1 s on the helix of the benchmarks.
+    fn helix(constraints: Constraints) -> (MinSnapProblem, Vec<f64>) {
+        let points_m: Vec<[f64; 3]> = (0..=10)
+            .map(|j| {
+                let a = j as f64 * 0.6;
+                [2.0 * a.cos(), 2.0 * a.sin(), 1.0 + 0.1 * j as f64]
+            })
+            .collect();
+        let mut yaw_rad = vec![None; 11];
+        yaw_rad[0] = Some(0.0);
+        let p = MinSnapProblem {
+            points_m,
+            fixed: vec![true; 11],
+            yaw_rad,
+            boundary: BoundaryConditions::default(),
+            constraints,
+            samples_per_segment: 12,
+            yaw_weight: 1.0,
+            solver: SolverChoice::Auto,
+        };
+        (p, vec![1.0; 10])
+    }
+
+    /// Nondimensional snap cost `Σ T̂^{−7} ĉᵀ Q ĉ` of the coefficients.
+    fn cost(od: &OrderData, th: &[f64], pos: &[Vec<f64>]) -> f64 {
+        let nc = od.nc;
+        let mut j = 0.0;
+        for c in pos {
+            for (i, t) in th.iter().enumerate() {
+                let ci = &c[i * nc..(i + 1) * nc];
+                let mut acc = 0.0;
+                for a in 0..nc {
+                    for b in 0..nc {
+                        acc += ci[a] * od.q[(a, b)] * ci[b];
+                    }
+                }
+                j += acc * t.powi(1 - 2 * od.r as i32);
+            }
+        }
+        j
+    }
+
+    /// Constraint generation reaches the optimum of the QP with every
+    /// sample's rows, with far fewer rows (that every sample holds at the
+    /// result is checked on the trajectories in `planning::tests`).
+    #[test]
+    fn constraint_generation_matches_the_full_qp() {
+        let crazyflie = ThrustLimit {
+            mass_kg: 0.03,
+            max_thrust_n: 0.575,
+        };
+        let cases = [
+            Constraints {
+                v_max_m_s: Some(2.1),
+                a_max_m_s2: Some(4.25),
+                thrust: Some(crazyflie),
+                ..Default::default()
+            },
+            Constraints {
+                v_max_m_s: Some(1.8),
+                a_max_m_s2: Some(4.5),
+                norm: LimitNorm::PerAxis,
+                ..Default::default()
+            },
+            Constraints {
+                v_max_m_s: Some(2.1),
+                corridor_half_width_m: Some(0.1),
+                ..Default::default()
+            },
+        ];
+        for (n, cons) in cases.into_iter().enumerate() {
+            let (p, times) = helix(cons);
+            let sc = Scaling::new(&p, &times);
+            let th: Vec<f64> = times.iter().map(|t| t / sc.t_ref).collect();
+            let od = OrderData::new(POSITION_ORDER);
+            let tables = position_tables(&p, &sc);
+            let qp = NodeQp::new(&p, &sc, &th, &od, &tables).unwrap();
+            let Ok((gen, gen_stats)) = qp.solve_generating(&cons, true) else {
+                panic!("case {n}: generation failed");
+            };
+            let Ok((full, full_stats)) = qp.solve_generating(&cons, false) else {
+                panic!("case {n}: full QP failed");
+            };
+            let (j_gen, j_full) = (cost(&od, &th, &gen), cost(&od, &th, &full));
+            // a bound binds: the cost exceeds the unconstrained optimum's
+            let j_free = cost(
+                &od,
+                &th,
+                &qp.solve_generating(&Constraints::default(), true)
+                    .ok()
+                    .unwrap()
+                    .0,
+            );
+            assert!(
+                j_full > j_free * (1.0 + 1e-4),
+                "case {n}: {j_full} vs free {j_free}"
+            );
+            assert!(
+                (j_gen - j_full).abs() <= 1e-7 * j_full,
+                "case {n}: generation {j_gen} vs full {j_full}"
+            );
+            assert_eq!(gen_stats.method, SolveMethod::Clarabel);
+            assert!(
+                4 * gen_stats.cone_rows < full_stats.cone_rows,
+                "case {n}: {} rows of {}",
+                gen_stats.cone_rows,
+                full_stats.cone_rows
+            );
         }
     }
 }
