@@ -468,6 +468,7 @@ mod tests {
             rpy_rad: None,
             w_rad_s: [0.0; 3],
             spawn: true,
+            model_error: None,
         }
     }
 

@@ -22,6 +22,7 @@
 //! The full reference is `docs/SCENARIOS.md`.
 
 use crate::command_rules;
+use crate::vehicle::MultirotorParams;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use swarm_proto::operator::CommandKind;
@@ -74,6 +75,108 @@ pub struct SimConfig {
     pub geofence: Option<Geofence>,
     /// Bounds on every command an agent accepts (`[sim.limits]`).
     pub limits: CommandLimitsConfig,
+    /// The air the multirotors fly in (`[sim.wind]`); absent: still air.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wind: Option<WindConfig>,
+}
+
+/// Turbulence of [`WindConfig`].
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Turbulence {
+    /// The mean wind only.
+    #[default]
+    None,
+    /// Dryden turbulence (MIL-F-8785C forms) of intensity `sigma_m_s`.
+    Dryden,
+}
+
+/// A step change of the wind (`[[sim.wind.gusts]]`): from `at_s` (until
+/// `end_s`, if given) the wind is the mean plus `delta_m_s`.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Gust {
+    /// Simulation time the gust starts, s.
+    pub at_s: f64,
+    /// Simulation time it ends, s (absent: it lasts to the end of the run).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub end_s: Option<f64>,
+    /// Change of the wind velocity, world frame, m/s.
+    pub delta_m_s: [f64; 3],
+}
+
+impl Gust {
+    /// Whether the gust blows at simulation time `t_s`.
+    pub fn blows_at(&self, t_s: f64) -> bool {
+        t_s >= self.at_s && self.end_s.is_none_or(|end| t_s < end)
+    }
+}
+
+/// The wind (`[sim.wind]`): a mean velocity, optional Dryden turbulence and
+/// step gusts, the same for every vehicle; each vehicle draws its own
+/// turbulence from its own random stream (`seed`, else `sim.seed`). The
+/// wind acts through the rotor drag, so it needs `sim.aero = true`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct WindConfig {
+    /// Mean wind velocity, world frame, m/s.
+    pub mean_m_s: [f64; 3],
+    pub turbulence: Turbulence,
+    /// Turbulence intensity (standard deviation of each gust component), m/s.
+    pub sigma_m_s: f64,
+    /// Seed of the turbulence streams (absent: `sim.seed`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+    /// Step gusts added to the mean.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub gusts: Vec<Gust>,
+}
+
+impl WindConfig {
+    /// The checks of the loader: finite numbers, `sigma_m_s > 0` with
+    /// turbulence and `0` without, gusts with `0 <= at_s < end_s`, and
+    /// `aero` (the wind acts only through the rotor drag).
+    pub fn validate(&self, aero: bool) -> Result<(), String> {
+        if self.mean_m_s.iter().any(|x| !x.is_finite()) {
+            return Err(format!(
+                "sim.wind.mean_m_s must be finite, got {:?}",
+                self.mean_m_s
+            ));
+        }
+        match self.turbulence {
+            Turbulence::Dryden if !(self.sigma_m_s.is_finite() && self.sigma_m_s > 0.0) => {
+                return Err(format!(
+                    "sim.wind: turbulence = \"dryden\" needs sigma_m_s > 0, got {}",
+                    self.sigma_m_s
+                ))
+            }
+            Turbulence::None if self.sigma_m_s != 0.0 => {
+                return Err(format!(
+                    "sim.wind: sigma_m_s = {} has no effect without turbulence = \"dryden\"",
+                    self.sigma_m_s
+                ))
+            }
+            _ => {}
+        }
+        for (i, g) in self.gusts.iter().enumerate() {
+            let ok = g.at_s.is_finite()
+                && g.at_s >= 0.0
+                && g.delta_m_s.iter().all(|x| x.is_finite())
+                && g.end_s.is_none_or(|e| e.is_finite() && e > g.at_s);
+            if !ok {
+                return Err(format!(
+                    "sim.wind.gusts[{i}]: need finite delta_m_s and 0 <= at_s < end_s, got {g:?}"
+                ));
+            }
+        }
+        if !aero {
+            return Err(
+                "sim.wind: the wind acts through the rotor drag, which sim.aero = false switches off"
+                    .into(),
+            );
+        }
+        Ok(())
+    }
 }
 
 /// An axis-aligned flight volume, world frame, m.
@@ -156,6 +259,7 @@ impl Default for SimConfig {
             ground_contact_is_collision: false,
             geofence: None,
             limits: CommandLimitsConfig::default(),
+            wind: None,
         }
     }
 }
@@ -492,6 +596,64 @@ pub struct VehicleEntry {
     /// when a `start_agents` step starts its agent.
     #[serde(default = "default_true", skip_serializing_if = "is_true")]
     pub spawn: bool,
+    /// How the agent's model differs from the vehicle the plant simulates
+    /// (absent: the scenario's `[model_error]`, else none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model_error: Option<ModelError>,
+}
+
+/// The agent's model of its vehicle is the true vehicle's parameters times
+/// these factors (`model_error = { mass = 1.15, k_eta = 0.95, ... }`); the
+/// plant always simulates the true vehicle. `k_drag` scales the rotor drag
+/// and inflow coefficients `k_d`, `k_z`; `0` is a model without rotor drag
+/// (the world of `sim.aero = false`).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelError {
+    pub mass: f64,
+    pub inertia: f64,
+    pub k_eta: f64,
+    pub k_drag: f64,
+    pub motor_tau: f64,
+}
+
+impl Default for ModelError {
+    fn default() -> Self {
+        Self {
+            mass: 1.0,
+            inertia: 1.0,
+            k_eta: 1.0,
+            k_drag: 1.0,
+            motor_tau: 1.0,
+        }
+    }
+}
+
+impl ModelError {
+    /// Every factor finite, `k_drag >= 0`, the others `> 0`.
+    pub fn validate(&self) -> Result<(), String> {
+        crate::vehicle::check_signs(
+            &[
+                ("mass", self.mass),
+                ("inertia", self.inertia),
+                ("k_eta", self.k_eta),
+                ("motor_tau", self.motor_tau),
+            ],
+            &[("k_drag", self.k_drag)],
+        )
+    }
+
+    /// The model of the true vehicle `truth`.
+    pub fn apply(&self, truth: &MultirotorParams) -> MultirotorParams {
+        let mut m = truth.clone();
+        m.mass_kg *= self.mass;
+        m.inertia_kg_m2 = truth.inertia_kg_m2.map(|j| j * self.inertia);
+        m.k_eta_n_per_rad_s2 *= self.k_eta;
+        m.k_d_kg_per_rad *= self.k_drag;
+        m.k_z_kg_per_rad *= self.k_drag;
+        m.motor_tau_s *= self.motor_tau;
+        m
+    }
 }
 
 impl VehicleEntry {
@@ -601,6 +763,14 @@ pub struct Scenario {
     /// error there); empty: its defaults.
     #[serde(default, skip_serializing_if = "toml::Table::is_empty")]
     pub formation: toml::Table,
+    /// The onboard controller's settings (`[control]`), read by the agents
+    /// as `swarm_multirotor::control::ControlConfig` (unknown keys are an
+    /// error there); empty: its defaults.
+    #[serde(default, skip_serializing_if = "toml::Table::is_empty")]
+    pub control: toml::Table,
+    /// The agents' model error of every vehicle entry without its own.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model_error: Option<ModelError>,
 }
 
 impl Scenario {
@@ -644,6 +814,7 @@ impl Scenario {
                     rpy_rad: None,
                     w_rad_s: [0.0; 3],
                     spawn: true,
+                    model_error: None,
                 });
             }
         }
@@ -699,6 +870,12 @@ impl Scenario {
 
     pub fn vehicle(&self, id: u32) -> Option<&VehicleEntry> {
         self.vehicles.iter().find(|v| v.id == id)
+    }
+
+    /// The model error of `entry`'s agent: its own, else the scenario's,
+    /// else none.
+    pub fn model_error_of(&self, entry: &VehicleEntry) -> ModelError {
+        entry.model_error.or(self.model_error).unwrap_or_default()
     }
 
     fn validate(&self, origin: &Path) -> Result<(), ScenarioError> {
@@ -789,6 +966,9 @@ impl Scenario {
         if let Err(e) = self.faults.validate() {
             return Err(e.to_string());
         }
+        if let Some(w) = &sim.wind {
+            w.validate(sim.aero)?;
+        }
         Ok(())
     }
 
@@ -806,7 +986,14 @@ impl Scenario {
         if let Some(w) = ids.windows(2).find(|w| w[0] == w[1]) {
             return Err(format!("vehicle id {} appears twice", w[0]));
         }
+        if let Some(e) = &self.model_error {
+            e.validate().map_err(|m| format!("model_error: {m}"))?;
+        }
         for v in &self.vehicles {
+            if let Some(e) = &v.model_error {
+                e.validate()
+                    .map_err(|m| format!("vehicle {}: model_error: {m}", v.id))?;
+            }
             if v.p.iter().any(|x| !x.is_finite()) || v.p[2] < 0.0 {
                 return Err(format!("vehicle {}: p must be finite with z >= 0", v.id));
             }
@@ -1118,6 +1305,91 @@ action = { type = "go_to", p = [1.0, 0.0, 0.0], duration_s = 2.0, relative = tru
         .unwrap_err()
         .to_string();
         assert!(e.contains("integer multiple"), "{e}");
+    }
+
+    #[test]
+    fn the_wind_table_is_checked() {
+        let with = |sim: &str| {
+            let text = MIN.replace("duration_s = 5.0", &format!("duration_s = 5.0\n{sim}"));
+            Scenario::from_toml(&text, Path::new("t.toml")).map_err(|e| e.to_string())
+        };
+        let s = with(
+            "[sim.wind]\nmean_m_s = [3.0, 0.0, 0.0]\nturbulence = \"dryden\"\nsigma_m_s = 1.0\nseed = 4\n\
+             [[sim.wind.gusts]]\nat_s = 2.0\ndelta_m_s = [5.0, 0.0, 0.0]",
+        )
+        .unwrap();
+        let w = s.sim.wind.unwrap();
+        assert_eq!(
+            (w.mean_m_s, w.turbulence, w.sigma_m_s, w.seed),
+            ([3.0, 0.0, 0.0], Turbulence::Dryden, 1.0, Some(4))
+        );
+        assert!(w.gusts[0].blows_at(2.0) && !w.gusts[0].blows_at(1.9));
+        for (sim, why) in [
+            ("[sim.wind]\nturbulence = \"dryden\"", "sigma_m_s > 0"),
+            ("[sim.wind]\nsigma_m_s = 1.0", "no effect"),
+            ("[sim.wind]\nmean_m_s = [nan, 0.0, 0.0]", "finite"),
+            ("[sim.wind]\nturbulence = \"karman\"", "karman"),
+            (
+                "[sim]\naero = false\n[sim.wind]\nmean_m_s = [1.0, 0.0, 0.0]",
+                "sim.aero",
+            ),
+            (
+                "[[sim.wind.gusts]]\nat_s = 2.0\nend_s = 1.0\ndelta_m_s = [5.0, 0.0, 0.0]",
+                "gusts[0]",
+            ),
+        ] {
+            let e = with(sim).unwrap_err();
+            assert!(e.contains(why), "{sim}: {e}");
+        }
+    }
+
+    #[test]
+    fn the_model_error_scales_the_agents_model() {
+        let text = MIN.replace(
+            "vehicle = \"crazyflie\"\n[[groups]]",
+            "vehicle = \"crazyflie\"\nmodel_error = { mass = 1.15, k_eta = 0.95, k_drag = 0.5 }\n[[groups]]",
+        ) + "[model_error]\nk_drag = 0.0\n";
+        let s = Scenario::from_toml(&text, Path::new("t.toml")).unwrap();
+        let own = s.model_error_of(s.vehicle(0).unwrap());
+        assert_eq!((own.mass, own.inertia, own.k_drag), (1.15, 1.0, 0.5));
+        // the group's vehicles take the scenario's
+        assert_eq!(s.model_error_of(s.vehicle(10).unwrap()).k_drag, 0.0);
+        let truth = crate::vehicle::VehicleSpec::resolve(
+            "crazyflie",
+            &crate::vehicle::default_vehicle_dir(),
+        )
+        .unwrap();
+        let crate::vehicle::VehicleSpec::Multirotor(truth) = truth else {
+            panic!("a multirotor")
+        };
+        let m = own.apply(&truth);
+        assert_eq!(m.mass_kg, truth.mass_kg * 1.15);
+        assert_eq!(m.k_eta_n_per_rad_s2, truth.k_eta_n_per_rad_s2 * 0.95);
+        assert_eq!(m.k_d_kg_per_rad, truth.k_d_kg_per_rad * 0.5);
+        assert_eq!(m.k_z_kg_per_rad, truth.k_z_kg_per_rad * 0.5);
+        assert_eq!(
+            (m.motor_tau_s, m.inertia_kg_m2),
+            (truth.motor_tau_s, truth.inertia_kg_m2)
+        );
+        assert_eq!(ModelError::default().apply(&truth), truth);
+        for (bad, why) in [
+            ("mass = 0.0", "mass"),
+            ("k_drag = -1.0", "k_drag"),
+            ("k_eta = nan", "k_eta"),
+        ] {
+            let e =
+                Scenario::from_toml(&format!("{MIN}[model_error]\n{bad}\n"), Path::new("t.toml"))
+                    .unwrap_err()
+                    .to_string();
+            assert!(e.contains("model_error") && e.contains(why), "{e}");
+        }
+        let e = Scenario::from_toml(
+            &format!("{MIN}[model_error]\nthrust = 1.0\n"),
+            Path::new("t.toml"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("thrust"), "{e}");
     }
 
     #[test]
