@@ -18,6 +18,10 @@ pub struct Summary {
     pub min_separation_m: Option<f64>,
     pub est_rmse_m: Option<f64>,
     pub track_rmse_m: Option<f64>,
+    /// The tracking error against the agents' own reported references
+    /// (`track_rmse_m` is against the commanded path the plant derives
+    /// from the scenario's mission).
+    pub track_rmse_reported_m: Option<f64>,
     pub missed_ticks: u64,
     /// Targets the ground robots deposited in their bases (sum); `null`
     /// without ground robots.
@@ -107,6 +111,7 @@ impl Summary {
             min_separation_m: r.min_separation_m,
             est_rmse_m: r.est_rmse_m,
             track_rmse_m: r.track_rmse_m,
+            track_rmse_reported_m: r.track_rmse_reported_m,
             missed_ticks: r.missed_ticks,
             score: r.score,
             exit_codes: Vec::new(),

@@ -100,9 +100,15 @@ pub struct AgentReport {
     pub missed_ticks: u64,
     /// `None` when the agent never reported an estimate.
     pub est_rmse_m: Option<f64>,
-    /// `None` when the agent never tracked (mode `track`).
+    /// True minus commanded position over the commanded motions the plant
+    /// derives from the scenario's mission, m; `None` when there are none.
     pub track_rmse_m: Option<f64>,
+    /// The largest of those distances, m.
     pub track_max_m: f64,
+    /// True minus the agent's reported reference while its mode is
+    /// `track`, m; `None` when it never tracked.
+    #[serde(default)]
+    pub track_rmse_reported_m: Option<f64>,
     pub final_p: [f64; 3],
     pub final_mode: String,
     pub collisions: u64,
@@ -128,7 +134,11 @@ pub struct PlantReport {
     /// Smallest centre distance between two vehicles over the run; `None` with fewer than two.
     pub min_separation_m: Option<f64>,
     pub est_rmse_m: Option<f64>,
+    /// Over all agents: see [`AgentReport::track_rmse_m`].
     pub track_rmse_m: Option<f64>,
+    /// Over all agents: see [`AgentReport::track_rmse_reported_m`].
+    #[serde(default)]
+    pub track_rmse_reported_m: Option<f64>,
     pub agents: Vec<AgentReport>,
     /// Messages the plant dropped as malformed.
     pub malformed: u64,

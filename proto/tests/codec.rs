@@ -167,6 +167,7 @@ fn report() -> PlantReport {
         min_separation_m: Some(0.5),
         est_rmse_m: Some(0.001),
         track_rmse_m: None,
+        track_rmse_reported_m: None,
         agents: vec![AgentReport {
             id: 0,
             vehicle: "crazyflie".into(),
@@ -175,6 +176,7 @@ fn report() -> PlantReport {
             est_rmse_m: Some(0.001),
             track_rmse_m: None,
             track_max_m: 0.0,
+            track_rmse_reported_m: None,
             final_p: [0.0; 3],
             final_mode: "landed".into(),
             collisions: 0,

@@ -3,6 +3,7 @@
 //! The library is pure (dynamics, contacts, sensor models, and the core
 //! loop [`plant::Plant`] that runs them per control tick); the `runtime`
 //! feature adds the lockstep Zenoh node around it.
+pub mod commanded;
 pub mod ground;
 pub mod ground_world;
 pub mod lockstep;

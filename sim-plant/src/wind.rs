@@ -43,12 +43,28 @@
 //! on the three axes (as RotorPy's `DrydenGust` takes it per axis). The
 //! airspeed `V` is the mean wind speed, at least [`MIN_AIRSPEED_M_S`] (a
 //! hovering vehicle in calm air still sees turbulence pass).
+//!
+//! # The run's wind ([`WindField`])
+//! A scenario's `[sim.wind]` is the same mean and gusts for every vehicle.
+//! Each multirotor draws its own turbulence from its own random stream
+//! (key `seed`, else `sim.seed`; stream `(id << 8) | 5`, beside the
+//! sensors' 1–4), so the vehicles of a swarm see independent gusts: the
+//! spatial correlation of one frozen field over the few metres between
+//! them is not modelled (Dryden's scales at these heights, 3–23 m, exceed
+//! the spacing, so neighbours would in truth see partly the same gusts).
+//! The scales are the low-altitude ones at the model's 10 ft floor (every
+//! scenario flies below 3 m). Step gusts ([`Gust`]) add to the mean while
+//! they blow.
 
 use nalgebra::{Matrix2, Vector2, Vector3};
 
 use rand::Rng;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
+use std::collections::BTreeMap;
 use std::f64::consts::PI;
+use swarm_core::scenario::{Gust, Turbulence, WindConfig};
 
 /// Smallest airspeed used for `τ = L / V`, m/s.
 pub const MIN_AIRSPEED_M_S: f64 = 1.0;
@@ -229,6 +245,67 @@ impl Wind {
                     + Vector3::z() * w.step(rng)
             }
         }
+    }
+}
+
+/// Stream number kind of the turbulence (the sensors use 1–4).
+const WIND_STREAM_KIND: u64 = 5;
+
+/// The wind of every multirotor of a run (see the module doc): one
+/// [`Wind`] and one random stream per vehicle, plus the scenario's gusts.
+#[derive(Debug, Clone)]
+pub struct WindField {
+    mean_m_s: [f64; 3],
+    dryden: Option<Dryden>,
+    gusts: Vec<Gust>,
+    seed: u64,
+    dt_s: f64,
+    vehicles: BTreeMap<u32, (Wind, ChaCha8Rng)>,
+}
+
+impl WindField {
+    /// The field of `config` for physics steps of `dt_s`; `sim_seed` keys
+    /// the streams when the config has no seed of its own.
+    pub fn new(config: &WindConfig, sim_seed: u64, dt_s: f64) -> Self {
+        let dryden = match config.turbulence {
+            Turbulence::None => None,
+            Turbulence::Dryden => Some(Dryden::low_altitude(config.sigma_m_s, 0.0)),
+        };
+        Self {
+            mean_m_s: config.mean_m_s,
+            dryden,
+            gusts: config.gusts.clone(),
+            seed: config.seed.unwrap_or(sim_seed),
+            dt_s,
+            vehicles: BTreeMap::new(),
+        }
+    }
+
+    /// Give vehicle `id` its wind (its turbulence starts stationary).
+    pub fn add(&mut self, id: u32) -> Result<(), WindError> {
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
+        rng.set_stream(((id as u64) << 8) | WIND_STREAM_KIND);
+        let wind = Wind::new(self.mean_m_s, self.dryden, self.dt_s, &mut rng)?;
+        self.vehicles.insert(id, (wind, rng));
+        Ok(())
+    }
+
+    /// The wind at vehicle `id` (world, m/s) over the physics step that
+    /// starts at `t_s`; `None` for a vehicle without wind.
+    pub fn step(&mut self, id: u32, t_s: f64) -> Option<Vector3<f64>> {
+        let (wind, rng) = self.vehicles.get_mut(&id)?;
+        let gusts: Vector3<f64> = self
+            .gusts
+            .iter()
+            .filter(|g| g.blows_at(t_s))
+            .map(|g| Vector3::from(g.delta_m_s))
+            .sum();
+        Some(wind.step(rng) + gusts)
+    }
+
+    /// The ids of the vehicles with wind, ascending.
+    pub fn ids(&self) -> impl Iterator<Item = u32> + '_ {
+        self.vehicles.keys().copied()
     }
 }
 
@@ -423,6 +500,63 @@ mod tests {
             Dryden::low_altitude(1.0, 1.0),
             Dryden::low_altitude(1.0, 3.048)
         );
+    }
+
+    fn config(turbulence: Turbulence, gusts: Vec<Gust>) -> WindConfig {
+        WindConfig {
+            mean_m_s: [3.0, 0.0, 0.0],
+            turbulence,
+            sigma_m_s: if turbulence == Turbulence::Dryden {
+                1.0
+            } else {
+                0.0
+            },
+            seed: None,
+            gusts,
+        }
+    }
+
+    #[test]
+    fn each_vehicle_has_its_own_reproducible_stream() {
+        let cfg = config(Turbulence::Dryden, vec![]);
+        let series = |id: u32, seed: u64| {
+            let mut f = WindField::new(&cfg, seed, 0.001);
+            f.add(0).unwrap();
+            f.add(1).unwrap();
+            (0..200)
+                .map(|k| f.step(id, k as f64 * 0.001).unwrap())
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(series(0, 4), series(0, 4));
+        assert_ne!(series(0, 4), series(1, 4));
+        assert_ne!(series(0, 4), series(0, 5));
+        // a config seed replaces the run's
+        let seeded = WindConfig {
+            seed: Some(9),
+            ..cfg.clone()
+        };
+        let mut a = WindField::new(&seeded, 4, 0.001);
+        let mut b = WindField::new(&seeded, 5, 0.001);
+        a.add(0).unwrap();
+        b.add(0).unwrap();
+        assert_eq!(a.step(0, 0.0), b.step(0, 0.0));
+        // no wind for a vehicle never added
+        assert_eq!(a.step(7, 0.0), None);
+    }
+
+    #[test]
+    fn a_step_gust_adds_to_the_mean_while_it_blows() {
+        let gust = Gust {
+            at_s: 1.0,
+            end_s: Some(2.0),
+            delta_m_s: [0.0, 5.0, 0.0],
+        };
+        let mut f = WindField::new(&config(Turbulence::None, vec![gust]), 1, 0.001);
+        f.add(3).unwrap();
+        assert_eq!(f.step(3, 0.999), Some(Vector3::new(3.0, 0.0, 0.0)));
+        assert_eq!(f.step(3, 1.0), Some(Vector3::new(3.0, 5.0, 0.0)));
+        assert_eq!(f.step(3, 1.999), Some(Vector3::new(3.0, 5.0, 0.0)));
+        assert_eq!(f.step(3, 2.0), Some(Vector3::new(3.0, 0.0, 0.0)));
     }
 
     #[test]

@@ -7,6 +7,7 @@
 use crate::ground_world::{self, GroundEvent, GroundWorld};
 use crate::multirotor::MultirotorState;
 use crate::sensors::SensorSuite;
+use crate::wind::WindField;
 use crate::world::{Event as WorldEvent, World, WorldError};
 use nalgebra::Vector3;
 use std::collections::BTreeMap;
@@ -61,18 +62,36 @@ pub struct Flyer {
     pub start: (MultirotorParams, MultirotorState),
 }
 
-/// The multirotors: the rigid-body [`World`] and every vehicle's sensors.
+/// The multirotors: the rigid-body [`World`], every vehicle's sensors and
+/// the wind they fly in.
 #[derive(Debug, Clone)]
 pub struct AirFleet {
     pub world: World,
     flyers: BTreeMap<u32, Flyer>,
+    /// The scenario's wind (`None`: still air, nothing is drawn).
+    pub wind: Option<WindField>,
 }
 
 impl AirFleet {
-    pub fn new(world: World) -> Self {
+    pub fn new(world: World, wind: Option<WindField>) -> Self {
         Self {
             world,
             flyers: BTreeMap::new(),
+            wind,
+        }
+    }
+
+    /// Set every vehicle's wind for the physics step starting at `t_s`.
+    fn blow(&mut self, t_s: f64) {
+        let Some(field) = &mut self.wind else {
+            return;
+        };
+        for id in self.flyers.keys() {
+            if let Some(body) = self.world.body_mut(*id) {
+                if let Some(w) = field.step(*id, t_s) {
+                    body.disturbance.wind_world = w;
+                }
+            }
         }
     }
 
@@ -220,10 +239,11 @@ impl Worlds {
     }
 
     /// One physics step of `dt` s ending at `t_end` s: the multirotors (RK4,
-    /// contacts), then the ground robots against the multirotors' new
+    /// contacts, in the wind of the step), then the ground robots against the multirotors' new
     /// positions, then the multirotors' sensors. Returns the ground events
     /// and the air events of the step.
     pub fn step(&mut self, t_end: f64, dt: f64) -> (Vec<GroundEvent>, Vec<WorldEvent>) {
+        self.air.blow(t_end - dt);
         let air_events = self.air.world.step(dt);
         let ground_events = if self.ground.is_empty() {
             Vec::new()

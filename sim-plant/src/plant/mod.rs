@@ -39,10 +39,12 @@ mod tests;
 pub use fleet::Observation;
 pub use row::{TelemetryRow, TELEMETRY_HEADER};
 
+use crate::commanded::CommandedPath;
 use crate::ground::diff_drive::Pose2;
 use crate::ground_world::{self, GroundEvent, GroundWorld, GroundWorldError};
 use crate::scoring::Scorer;
 use crate::sensors::{SensorError, SensorSuite};
+use crate::wind::{WindError, WindField};
 use crate::world::{initial_state, Event as WorldEvent, World, WorldError};
 use fleet::{AirFleet, Flyer, Worlds};
 use nalgebra::Vector3;
@@ -104,6 +106,12 @@ pub enum PlantError {
         id: u32,
         #[source]
         source: SensorError,
+    },
+    #[error("wind of vehicle {id}")]
+    Wind {
+        id: u32,
+        #[source]
+        source: WindError,
     },
 }
 
@@ -268,6 +276,8 @@ pub struct Plant {
     lost: BTreeSet<u32>,
     /// Lost robots whose agent is gone (no frames are sent to them).
     departed: BTreeSet<u32>,
+    /// Every multirotor's commanded path (from the scenario's mission).
+    commanded: BTreeMap<u32, CommandedPath>,
 }
 
 impl Plant {
@@ -292,7 +302,12 @@ impl Plant {
         let has_ground = specs.iter().any(|s| matches!(s, VehicleSpec::DiffDrive(_)));
         let mut plant = Self {
             worlds: Worlds {
-                air: AirFleet::new(World::from_config(sim, &scenario.world)),
+                air: AirFleet::new(
+                    World::from_config(sim, &scenario.world),
+                    sim.wind
+                        .as_ref()
+                        .map(|w| WindField::new(w, sim.seed, dt_phys)),
+                ),
                 ground: GroundWorld::new(&scenario.ground, sim, has_ground)?,
             },
             vehicles: BTreeMap::new(),
@@ -311,6 +326,7 @@ impl Plant {
             last_answer_t: BTreeMap::new(),
             lost: BTreeSet::new(),
             departed: BTreeSet::new(),
+            commanded: BTreeMap::new(),
         };
         for (entry, spec) in scenario.vehicles.iter().zip(specs) {
             match spec {
@@ -339,6 +355,14 @@ impl Plant {
             max_rad_s: params.rotor_speed_max_rad_s,
         };
         let state = initial_state(entry, params);
+        self.commanded.insert(
+            id,
+            CommandedPath::new(scenario, entry, params, self.dt_ctrl),
+        );
+        if let Some(wind) = &mut self.worlds.air.wind {
+            wind.add(id)
+                .map_err(|source| PlantError::Wind { id, source })?;
+        }
         if entry.spawn {
             self.worlds
                 .air
@@ -624,13 +648,20 @@ impl Plant {
             let rf = tel
                 .and_then(|a| a.p_ref.map(Vector3::from))
                 .filter(|_| o.scores_reference);
+            let commanded = self.commanded.get(&id).and_then(|c| c.at(self.t));
             let mode = match tel {
                 Some(a) => a.mode.as_str(),
                 None if self.lost.contains(&id) => "lost",
                 None => "missed",
             };
-            self.scorer
-                .record(id, &o.p, est.as_ref(), rf.as_ref(), mode);
+            self.scorer.record(
+                id,
+                &o.p,
+                est.as_ref(),
+                rf.as_ref(),
+                commanded.as_ref(),
+                mode,
+            );
             if let (true, Some(a)) = (o.scores_reference, tel) {
                 self.scorer.commands_dropped(id, a.commands_dropped);
             }
@@ -696,6 +727,7 @@ impl Plant {
                 est_rmse_m: finite(s.est_rmse()),
                 track_rmse_m: finite(s.track_rmse()),
                 track_max_m: s.track_max_m,
+                track_rmse_reported_m: finite(s.reported_track_rmse()),
                 final_p: s.final_p.into(),
                 final_mode: s.final_mode.clone(),
                 collisions: c.per_agent_collisions.get(id).copied().unwrap_or(0),
@@ -717,6 +749,7 @@ impl Plant {
             ),
             est_rmse_m: finite(self.scorer.est_rmse()),
             track_rmse_m: finite(self.scorer.track_rmse()),
+            track_rmse_reported_m: finite(self.scorer.reported_track_rmse()),
             agents,
             malformed: 0,
             rejected: BTreeMap::new(),

@@ -142,7 +142,10 @@ fn a_vehicle_at_hover_rotor_speed_stays_level_in_place() {
         "{:?}",
         r.est_rmse_m
     );
-    assert!(r.track_rmse_m.unwrap() < 1e-9);
+    // against the reported reference (mode track); the scenario commands
+    // no motion, so there is no commanded path to score against
+    assert!(r.track_rmse_reported_m.unwrap() < 1e-9);
+    assert_eq!(r.track_rmse_m, None);
     assert_eq!(r.agents[0].final_mode, "track");
     assert!((r.sim_time_s - 2.0).abs() < 1e-12);
 }
@@ -301,7 +304,7 @@ p = [0.5, 0.5, 0.0]
     let report = p.report(true);
     assert_eq!((report.collisions, report.score), (0, Some(0)));
     assert!(
-        report.track_rmse_m.is_none(),
+        report.track_rmse_m.is_none() && report.track_rmse_reported_m.is_none(),
         "ground robots are not scored on a reference"
     );
 }
@@ -355,4 +358,45 @@ fn a_lost_robot_holds_its_last_command_for_the_hold_time_then_falls() {
     let r = p.report(true);
     assert_eq!(r.lost_agents, vec![3]);
     assert_eq!(r.agents[0].final_mode, "lost");
+}
+
+/// A vehicle at hover rotor speeds, aero on, for 1 s in the air `wind`
+/// (a `[sim.wind]` table, or nothing): its final state.
+fn hover_in(wind: &str) -> crate::multirotor::MultirotorState {
+    let text = format!(
+        "name = \"wind\"\nduration_s = 1.0\n[sim]\naero = true\n{wind}\n{}",
+        crazyflie_at(0, [0.0, 0.0, 5.0], true)
+    );
+    let sc = Scenario::from_toml(&text, Path::new("t.toml")).unwrap();
+    let specs = load_vehicle_specs(&sc, &default_vehicle_dir()).unwrap();
+    let mut p = Plant::new(&sc, &specs, PlantOptions::default()).unwrap();
+    p.join(0).entered.unwrap();
+    let VehicleSpec::Multirotor(m) = &specs[0] else {
+        unreachable!()
+    };
+    let hover = rotors([m.hover_rotor_speed(); 4]);
+    while !p.done() {
+        p.frames([0]);
+        let tel = telemetry([0.0; 3], None, "hover");
+        p.tick(&TickInput::answered([(0, hover.clone(), tel)]));
+    }
+    p.world().body(0).unwrap().state
+}
+
+#[test]
+fn the_wind_pushes_a_hovering_vehicle_downwind_through_the_rotor_drag() {
+    let still = hover_in("");
+    // a calm [sim.wind] is still air, bit for bit
+    assert_eq!(hover_in("[sim.wind]\nmean_m_s = [0.0, 0.0, 0.0]"), still);
+    let windy = hover_in("[sim.wind]\nmean_m_s = [0.0, 3.0, 0.0]");
+    // rotor drag −Ω k_d (v − w) per rotor: the vehicle accelerates along +y
+    assert!(
+        windy.v.y > 0.05 && windy.p.y > still.p.y + 0.01,
+        "{windy:?}"
+    );
+    assert!(windy.v.x.abs() < 0.2 * windy.v.y, "{windy:?}");
+    // turbulence: reproducible, and different from the mean alone
+    let gusty = "[sim.wind]\nmean_m_s = [0.0, 3.0, 0.0]\nturbulence = \"dryden\"\nsigma_m_s = 1.0";
+    assert_eq!(hover_in(gusty), hover_in(gusty));
+    assert_ne!(hover_in(gusty), windy);
 }
