@@ -16,6 +16,8 @@
 //!   delivered rotor speeds follow a faster first-order response.
 //! * [`allocation`] — prioritised motor allocation with saturation
 //!   (thrust, then roll/pitch, then yaw).
+//! * [`disturbance`] — external-force observer and integral action with
+//!   anti-windup for the position loop (off by default).
 //! * [`hover`] — linear near-hover controller; [`attitude`] — attitude-only
 //!   controller and the recovery set-point; [`supervisor`] — sequential
 //!   composition of `recover`, `hover` and `track` with stated domains.
@@ -33,6 +35,7 @@
 
 pub mod allocation;
 pub mod attitude;
+pub mod disturbance;
 pub mod flatness;
 pub mod hover;
 pub mod motor_lag;
@@ -46,11 +49,21 @@ pub use attitude::{
     recovery_target, AttitudeController, AttitudeGains, AttitudeSetpoint, AttitudeTarget,
     RecoveryConfig,
 };
+pub use disturbance::{DisturbanceConfig, ForceObserver, PositionIntegral};
 pub use flatness::{flat_to_rotor_speeds, flat_to_state, state_to_flat, FlatState, FlatnessError};
 pub use hover::{HoverController, HoverDomain, HoverGains};
 pub use motor_lag::{MotorLagCompensator, MotorLagConfig};
 pub use se3_control::{attitude_loop_margins, LoopMargins, Se3Controller, Se3Gains, WrenchCommand};
 pub use supervisor::{se3_attitude_lyapunov, Mode, Supervisor, SupervisorConfig, TrackDomain};
+
+/// The scenario's `[control]` table as the agents read it (defaults for
+/// the keys it leaves out; unknown keys are errors).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ControlConfig {
+    /// `[control.disturbance]`: the force observer and integral action.
+    pub disturbance: DisturbanceConfig,
+}
 
 /// The vehicle state as the controller sees it (an estimate, or the true
 /// state in simulation tests). Produced by the estimator.

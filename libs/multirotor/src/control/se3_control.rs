@@ -58,11 +58,22 @@
 //! `H_i = −Ω_i diag(k_d, k_d, k_z) v_hub,i`, `v_hub,i = Rᵀv + ω × r_i`
 //! (body frame). The controller evaluates the same model with the
 //! compensator's predicted rotor speeds and subtracts the force `R ΣH_i`
-//! from `F_des` and the moment `Σ r_i × H_i` from `M`. It must match the
-//! plant: switch it off (`drag_feedforward = false`) when the plant's aero
-//! is off, or it injects the very disturbance it models.
+//! from `F_des` and the moment `Σ r_i × H_i` from `M`. The model is the
+//! agent's own (its vehicle model's `k_d`, `k_z`); with a model without
+//! rotor drag the agent switches it off.
+//!
+//! # Disturbance rejection
+//! With [`Se3Gains::disturbance`] enabled the controller keeps an
+//! external-force observer and an integral of the position error
+//! ([`super::disturbance`]) and adds `−d̂/m + a_I` to the wanted thrust
+//! acceleration: `F_des = … − d̂ + m a_I`. [`Se3Controller::observe`] feeds
+//! them once per control period (the supervisor calls it whatever the
+//! mode, so the estimate is ready when tracking starts); the integral runs
+//! only while tracking and while the feedback is not saturated. The slow
+//! change of `d̂` is left out of the rate feed-forward.
 
 use super::allocation::Allocator;
+use super::disturbance::{DisturbanceConfig, ForceObserver, PositionIntegral};
 use super::flatness::{attitude_from_thrust, kinematics_from_thrust};
 use super::motor_lag::{MotorLagCompensator, MotorLagConfig};
 use super::{check_gain, ControlError, ControlOutput, VehicleState};
@@ -103,6 +114,8 @@ pub struct Se3Gains {
     pub drag_feedforward: bool,
     /// Motor-lag compensation.
     pub motor: MotorLagConfig,
+    /// External-force observer and integral action (off by default).
+    pub disturbance: DisturbanceConfig,
 }
 
 impl Default for Se3Gains {
@@ -120,6 +133,7 @@ impl Default for Se3Gains {
             rate_feedforward: true,
             drag_feedforward: true,
             motor: MotorLagConfig::default(),
+            disturbance: DisturbanceConfig::default(),
         }
     }
 }
@@ -135,6 +149,7 @@ impl Se3Gains {
         check_gain("att_kp_yaw_per_s2", self.att_kp_yaw_per_s2, false)?;
         check_gain("att_kd_rp_per_s", self.att_kd_rp_per_s, false)?;
         check_gain("att_kd_yaw_per_s", self.att_kd_yaw_per_s, false)?;
+        self.disturbance.validate()?;
         self.motor.validate()
     }
 }
@@ -222,6 +237,11 @@ pub struct Se3Controller {
     allocator: Allocator,
     lag: MotorLagCompensator,
     last_r_des: Matrix3<f64>,
+    k_eta: f64,
+    /// The observer and the integral, when enabled.
+    rejection: Option<(ForceObserver, PositionIntegral)>,
+    /// The last wrench's feedback acceleration was clamped.
+    feedback_clamped: bool,
 }
 
 impl Se3Controller {
@@ -240,7 +260,68 @@ impl Se3Controller {
             allocator: Allocator::new(params)?,
             lag: MotorLagCompensator::new(params, gains.motor)?,
             last_r_des: Matrix3::identity(),
+            k_eta: params.k_eta_n_per_rad_s2,
+            rejection: gains.disturbance.enabled.then(|| {
+                (
+                    ForceObserver::new(params.mass_kg, &gains.disturbance),
+                    PositionIntegral::new(&gains.disturbance),
+                )
+            }),
+            feedback_clamped: false,
         })
+    }
+
+    /// Feed the disturbance rejection (a no-op when it is off): the
+    /// estimate `state`, the rotor speeds the motors deliver now
+    /// `rotor_speeds` (rad/s, the motor-lag prediction), `dt` (s) since the
+    /// previous call, and the reference when tracking (the integral runs
+    /// only then).
+    pub fn observe(
+        &mut self,
+        state: &VehicleState,
+        reference: Option<&FlatOutputs>,
+        rotor_speeds: &[f64; 4],
+        dt: f64,
+    ) {
+        if self.rejection.is_none() {
+            return;
+        }
+        let r = so3::rot(&state.q);
+        let thrust: f64 = rotor_speeds
+            .iter()
+            .filter(|w| w.is_finite())
+            .map(|w| self.k_eta * w * w)
+            .sum();
+        let mut body = Vector3::new(0.0, 0.0, thrust);
+        if self.gains.drag_feedforward {
+            body += self.rotor_drag(&r, state, rotor_speeds).0;
+        }
+        let applied = r * body;
+        let clamped = self.feedback_clamped;
+        if let Some((observer, integral)) = &mut self.rejection {
+            observer.update(&state.v, &applied, dt);
+            if let Some(reference) = reference {
+                integral.update(&(state.p - reference.p), dt, clamped);
+            }
+        }
+    }
+
+    /// Forget the disturbance estimate and the integral (e.g. while the
+    /// vehicle stands on the ground, whose reaction is no disturbance to
+    /// reject).
+    pub fn reset_disturbance(&mut self) {
+        if let Some((observer, integral)) = &mut self.rejection {
+            observer.reset();
+            integral.reset();
+        }
+    }
+
+    /// The disturbance estimate `d̂` (world, N) and the integral's
+    /// acceleration `a_I` (m/s²), when the rejection is on.
+    pub fn disturbance(&self) -> Option<(Vector3<f64>, Vector3<f64>)> {
+        self.rejection
+            .as_ref()
+            .map(|(o, i)| (o.estimate(), i.accel()))
     }
 
     pub fn gains(&self) -> &Se3Gains {
@@ -267,6 +348,7 @@ impl Se3Controller {
         dt: f64,
     ) -> ControlOutput {
         let predicted = self.lag.predicted();
+        self.observe(state, Some(reference), &predicted, dt);
         let w = self.wrench(state, reference, &predicted);
         let alloc = self.allocator.allocate(w.thrust_n, &w.moments);
         let rotor_speeds = self.lag.command(&alloc.rotor_speeds, dt);
@@ -295,11 +377,15 @@ impl Se3Controller {
             g.pos_kp_z_per_s2 * e_x.z + g.pos_kd_z_per_s * e_v.z,
         );
         let n = a_fb.norm();
-        if n > g.max_feedback_acc_m_s2 {
+        self.feedback_clamped = n > g.max_feedback_acc_m_s2;
+        if self.feedback_clamped {
             a_fb *= g.max_feedback_acc_m_s2 / n;
         }
         // thrust acceleration wanted, m/s² (F_des / m)
         let mut t_des = a_fb + reference.a + e3 * G;
+        if let Some((observer, integral)) = &self.rejection {
+            t_des += integral.accel() - observer.estimate() / m;
+        }
         let (drag_f, drag_m) = if g.drag_feedforward {
             self.rotor_drag(&r, state, rotor_speeds)
         } else {

@@ -192,6 +192,18 @@ impl Supervisor {
         &mut self.lag
     }
 
+    /// The SE(3) controller's disturbance rejection: forget its estimate
+    /// and integral ([`Se3Controller::reset_disturbance`]).
+    pub fn reset_disturbance(&mut self) {
+        self.se3.reset_disturbance();
+    }
+
+    /// The SE(3) controller's disturbance estimate and integral, when on
+    /// ([`Se3Controller::disturbance`]).
+    pub fn disturbance(&self) -> Option<(Vector3<f64>, Vector3<f64>)> {
+        self.se3.disturbance()
+    }
+
     fn in_track_domain(
         &mut self,
         state: &VehicleState,
@@ -297,6 +309,8 @@ impl Supervisor {
         reference: Option<&FlatOutputs>,
         dt: f64,
     ) -> (ControlOutput, Mode) {
+        let tracking = reference.filter(|_| self.mode == Mode::Track);
+        self.se3.observe(state, tracking, &self.lag.predicted(), dt);
         self.transition(state, reference);
         self.approach(reference, dt);
         let predicted = self.lag.predicted();
@@ -332,6 +346,7 @@ impl Supervisor {
         sp: &AttitudeSetpoint,
         dt: f64,
     ) -> (ControlOutput, Mode) {
+        self.se3.observe(state, None, &self.lag.predicted(), dt);
         self.mode = Mode::Attitude;
         let (m, e) = self.attitude.track(state, sp);
         let r = so3::rot(&state.q);
