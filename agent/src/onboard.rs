@@ -20,7 +20,8 @@ use swarm_core::vehicle::MultirotorParams;
 use swarm_formation::mission::{FormationMission, FormationRequest};
 use swarm_formation::FormationConfig;
 use swarm_multirotor::control::{
-    ControlError, Mode as ControlMode, Se3Gains, Supervisor, SupervisorConfig, VehicleState,
+    ControlConfig, ControlError, Mode as ControlMode, Se3Gains, Supervisor, SupervisorConfig,
+    VehicleState,
 };
 use swarm_multirotor::estimation::mocap::MocapEstimator;
 use swarm_multirotor::estimation::onboard_ukf::UkfEstimator;
@@ -39,6 +40,9 @@ use swarm_proto::{RejectClass, SCHEMA_VERSION};
 pub(crate) const LAND_TARGET_BELOW_GROUND_M: f64 = 0.05;
 /// Below this estimated height after a landing the rotors are stopped, m.
 const LANDED_HEIGHT_M: f64 = 0.03;
+/// During a take-off the vehicle counts as on the ground (the disturbance
+/// rejection is held at zero) until it is this far above its start, m.
+const LIFTED_OFF_M: f64 = 0.05;
 /// After the landing trajectory has ended, a vehicle whose estimated
 /// vertical speed stays under `LANDED_SPEED_M_S` for `LANDED_SETTLE_S` is on
 /// the ground even if the estimated height is not under `LANDED_HEIGHT_M`.
@@ -104,6 +108,8 @@ pub enum OnboardError {
     Formation(#[from] swarm_formation::FormationConfigError),
     #[error("scenario [formation] table: {0}")]
     FormationTable(String),
+    #[error("scenario [control] table: {0}")]
+    ControlTable(String),
 }
 
 pub struct Onboard {
@@ -180,6 +186,14 @@ fn formation_request(cmd: &CommandKind) -> Option<FormationRequest> {
     }
 }
 
+/// The scenario's `[control]` table as a [`ControlConfig`] (defaults for
+/// the keys it leaves out).
+pub fn control_config(scenario: &Scenario) -> Result<ControlConfig, OnboardError> {
+    use serde::Deserialize;
+    ControlConfig::deserialize(toml::Value::Table(scenario.control.clone()))
+        .map_err(|e| OnboardError::ControlTable(e.to_string()))
+}
+
 /// The scenario's `[formation]` table as a [`FormationConfig`] (defaults
 /// for the keys it leaves out).
 pub fn formation_config(scenario: &Scenario) -> Result<FormationConfig, OnboardError> {
@@ -194,9 +208,14 @@ impl Onboard {
         entry: &VehicleEntry,
         params: MultirotorParams,
     ) -> Result<Self, OnboardError> {
-        // The rotor-drag feed-forward models the same physics the plant simulates.
+        // The agent knows its vehicle only through its own model: the
+        // vehicle file times the scenario's model error (never the plant's
+        // switches); the rotor-drag feed-forward runs when that model has
+        // rotor drag.
+        let params = scenario.model_error_of(entry).apply(&params);
         let gains = Se3Gains {
-            drag_feedforward: scenario.sim.aero,
+            drag_feedforward: params.k_d_kg_per_rad > 0.0 || params.k_z_kg_per_rad > 0.0,
+            disturbance: control_config(scenario)?.disturbance,
             ..Se3Gains::default()
         };
         let mut supervisor = Supervisor::new(
@@ -833,6 +852,10 @@ impl Onboard {
         });
         let speeds = match &self.last_estimate {
             Some(est) if est.is_finite() && self.mode != Mode::Landed => {
+                if self.mode == Mode::Takeoff && est.p.z < self.start.z + LIFTED_OFF_M {
+                    // on the ground the ground's reaction is no disturbance
+                    self.supervisor.reset_disturbance();
+                }
                 let (out, mode) = match &setpoint {
                     Some(Setpoint::Attitude(sp)) => {
                         self.supervisor.update_attitude(est, sp, frame.dt)

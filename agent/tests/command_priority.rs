@@ -25,7 +25,7 @@ fn scenario(duration_s: f64) -> Scenario {
 /// The test mission plus the mission steps `extra` (TOML).
 fn scenario_with(duration_s: f64, extra: &str) -> Scenario {
     let text = format!(
-        "name = \"priority\"\nduration_s = {duration_s}\n[sim]\naero = false\n\
+        "name = \"priority\"\nduration_s = {duration_s}\n[sim]\naero = false\n[model_error]\nk_drag = 0.0\n\
          [[vehicles]]\nid = 0\nvehicle = \"crazyflie\"\np = [0.0, 0.0, 0.0]\n\
          [[mission]]\nat_s = 0.5\naction = {{ type = \"takeoff\", height_m = 1.0, duration_s = 2.0 }}\n\
          [[mission]]\nat_s = 6.0\naction = {{ type = \"go_to\", p = [1.0, 0.0, 1.0], duration_s = 2.0 }}\n\

@@ -22,7 +22,7 @@ const SLOT_SPACING_M: f64 = 0.8;
 fn scenario(n: usize, duration_s: f64, dir: &Path) -> Result<PathBuf> {
     let r = (n as f64 * SLOT_SPACING_M / std::f64::consts::TAU).max(1.0);
     let mut text = format!(
-        "name = \"bench-formation-{n}\"\nduration_s = {duration_s}\n[sim]\naero = false\n\
+        "name = \"bench-formation-{n}\"\nduration_s = {duration_s}\n[sim]\naero = false\n[model_error]\nk_drag = 0.0\n\
          [[mission]]\nat_s = 1.0\naction = {{ type = \"formation\", shape = \"circle\", scale_m = {r}, \
          center_m = [0.0, 0.0, 1.0], leaders = [0] }}\n"
     );

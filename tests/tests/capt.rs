@@ -493,7 +493,7 @@ fn swarm_capt_dispatches_a_running_swarm() -> Result<()> {
     let scenario = dir.join("three.toml");
     std::fs::write(
         &scenario,
-        "name = \"capt-cli\"\nduration_s = 14.0\n[sim]\naero = false\n\
+        "name = \"capt-cli\"\nduration_s = 14.0\n[sim]\naero = false\n[model_error]\nk_drag = 0.0\n\
          [[groups]]\ncount = 3\nvehicle = \"crazyflie\"\nspacing_m = 1.0\ncolumns = 3\n\
          [[mission]]\nat_s = 0.2\naction = { type = \"takeoff\", height_m = 1.0, duration_s = 2.0 }\n",
     )?;
@@ -615,7 +615,7 @@ fn a_capt_step_with_goals_closer_than_2r_is_refused_and_the_robots_hold() {
     std::fs::write(
         &scenario,
         format!(
-            "name = \"capt-close\"\nduration_s = 9.0\n[sim]\naero = false\n\
+            "name = \"capt-close\"\nduration_s = 9.0\n[sim]\naero = false\n[model_error]\nk_drag = 0.0\n\
              [[groups]]\ncount = 4\nvehicle = \"crazyflie\"\nspacing_m = 1.0\ncolumns = 4\n\
              [[mission]]\nat_s = 0.2\naction = {{ type = \"takeoff\", height_m = 1.0, duration_s = 2.0 }}\n\
              [[mission]]\nat_s = {T_STEP_S}\naction = {{ type = \"capt\", radius_m = {R_M}, v_max_m_s = 1.0, lead_s = 1.0, goals_m = [{}] }}\n",

@@ -22,7 +22,7 @@ fn five_in_a_circle(tag: &str) -> std::path::PathBuf {
     let mut toml = String::from(
         "name = \"outcome-formation\"\n\
          description = \"5 crazyflies in a circle; the test kills one agent\"\n\
-         duration_s = 10.0\n\n[sim]\naero = false\n",
+         duration_s = 10.0\n\n[sim]\naero = false\n[model_error]\nk_drag = 0.0\n",
     );
     for id in 0..5u32 {
         let a = std::f64::consts::TAU * f64::from(id) / 5.0;
