@@ -3,8 +3,10 @@
 //! reference) and with velocity + thrust constraints (Clarabel); plans of
 //! 10, 100 and 200 segments in the shape `swarm plan` builds (times
 //! allocated, speed and acceleration limits as constraints), without and
-//! with the segment-time refinement, and the reference refinement
-//! (`planning::baseline`) on the same 10-segment request.
+//! with the segment-time refinement (the default time weight, and a heavy
+//! one that makes the limits bind), the reference refinement
+//! (`planning::baseline`) on the same 10-segment requests, and 200 segments
+//! at fixed times with speed, acceleration and thrust bounds that bind.
 //!
 //! `cargo bench -p swarm-multirotor --bench min_snap`
 
@@ -45,6 +47,34 @@ fn limited(n: usize, refine: bool) -> PlanRequest {
         a_max_m_s2: Some(3.0),
         refine_times: refine,
         ..Default::default()
+    }
+}
+
+/// `n` segments of 1 s with speed, acceleration and thrust bounds that bind
+/// (0.9 of the free solution's peak speed, 0.97 of its peak acceleration,
+/// the crazyflie's 0.575 N for 30 g).
+fn binding(n: usize) -> PlanRequest {
+    let free = PlanRequest {
+        waypoints: helix(n),
+        segment_times_s: Some(vec![1.0; n]),
+        ..Default::default()
+    };
+    let traj = plan(&free).expect("free plan").trajectory;
+    let peak = |f: &dyn Fn(&swarm_proto::trajectory::FlatOutputs) -> f64| {
+        traj.segments
+            .iter()
+            .flat_map(|s| (0..=20).map(move |k| s.eval_local(s.duration_s * k as f64 / 20.0)))
+            .map(|o| f(&o))
+            .fold(0.0f64, f64::max)
+    };
+    PlanRequest {
+        v_max_m_s: Some(0.9 * peak(&|o| o.v.norm())),
+        a_max_m_s2: Some(0.97 * peak(&|o| o.a.norm())),
+        thrust: Some(ThrustLimit {
+            mass_kg: 0.03,
+            max_thrust_n: 0.575,
+        }),
+        ..free
     }
 }
 
@@ -113,6 +143,21 @@ fn bench_scaling(c: &mut Criterion) {
             b.iter(|| plan(black_box(&req)).expect("plan"))
         });
     }
+    // The limits binding: 200 segments of 1 s on the helix with the speed
+    // (0.9 of the free peak), the acceleration (0.97 of it) and the
+    // crazyflie thrust bound, all as constraints.
+    let bound = binding(200);
+    let res = plan(&bound).expect("binding plan");
+    eprintln!(
+        "200 segments, limits binding: {} solves, {} IPM iterations, {} cone rows in the last QP, clarabel solve() {:.3} ms",
+        res.stats.qp_solves,
+        res.stats.iterations,
+        res.stats.cone_rows,
+        res.stats.clarabel_solve_time_s * 1e3
+    );
+    c.bench_function("min_snap_200seg_binding_limits", |b| {
+        b.iter(|| plan(black_box(&bound)).expect("plan"))
+    });
     let mut closed = limited(200, false);
     closed.segment_times_s = Some(vec![1.0; 200]);
     closed.v_max_m_s = None;
@@ -134,21 +179,43 @@ fn bench_refine(c: &mut Criterion) {
             b.iter(|| plan(black_box(&req)).expect("plan"))
         });
     }
+    // a heavy time weight: the limits bind at the refined times
+    for n in [10, 100] {
+        let mut req = limited(n, true);
+        req.refine.k_t = 200.0;
+        let res = plan(&req).expect("plan");
+        let rep = res.refinement.expect("refined");
+        eprintln!(
+            "refine {n} segments, k_T = 200: F {:.6} -> {:.6}, {} iterations, {} evaluations, {} QPs",
+            rep.initial_objective, rep.final_objective, rep.iterations, rep.evaluations, res.stats.qp_solves
+        );
+        c.bench_function(&format!("refine_{n}seg_minco_kt200"), |b| {
+            b.iter(|| plan(black_box(&req)).expect("plan"))
+        });
+    }
 }
 
 fn bench_reference(c: &mut Criterion) {
-    let req = limited(10, true);
-    let rep = reference_plan(&req)
-        .expect("plan")
-        .refinement
-        .expect("refined");
-    eprintln!(
-        "reference refine 10 segments: F {:.6} -> {:.6}, {} iterations, {} evaluations",
-        rep.initial_objective, rep.final_objective, rep.iterations, rep.evaluations
-    );
-    c.bench_function("refine_10seg_reference", |b| {
-        b.iter(|| reference_plan(black_box(&req)).expect("plan"))
-    });
+    for k_t in [1.0, 200.0] {
+        let mut req = limited(10, true);
+        req.refine.k_t = k_t;
+        let rep = reference_plan(&req)
+            .expect("plan")
+            .refinement
+            .expect("refined");
+        eprintln!(
+            "reference refine 10 segments, k_T = {k_t}: F {:.6} -> {:.6}, {} iterations, {} evaluations",
+            rep.initial_objective, rep.final_objective, rep.iterations, rep.evaluations
+        );
+        let name = if k_t == 1.0 {
+            "refine_10seg_reference".to_string()
+        } else {
+            format!("refine_10seg_reference_kt{k_t}")
+        };
+        c.bench_function(&name, |b| {
+            b.iter(|| reference_plan(black_box(&req)).expect("plan"))
+        });
+    }
 }
 
 criterion_group!(fixed, bench_fixed_times);

@@ -110,43 +110,55 @@ impl LimitPenalty {
             .collect();
         let mut p = 0.0;
         let mut dz: Vec<Vec<f64>> = z.iter().map(|zz| vec![0.0; zz.len()]).collect();
+        let per_axis_groups = [0..1, 1..2, 2..3];
+        let all_axes = std::slice::from_ref(&(0..3));
+        // T̂^{(m mod r) − q} and its derivative in T̂, per q = 1, 2
+        let mut pw = [vec![0.0; nc], vec![0.0; nc]];
+        let mut dpw = [vec![0.0; nc], vec![0.0; nc]];
         for (i, &t) in th.iter().enumerate() {
+            for q in 1..=2 {
+                for m in 0..nc {
+                    let e = (m % r) as i32 - q as i32;
+                    pw[q - 1][m] = t.powi(e);
+                    dpw[q - 1][m] = e as f64 * t.powi(e - 1);
+                }
+            }
             for gq in &basis {
                 for term in &terms {
                     let g = &gq[term.q - 1];
-                    let e = |m: usize| (m % r) as i32 - term.q as i32;
+                    let (pw, dpw) = (&pw[term.q - 1], &dpw[term.q - 1]);
                     // x̂_a and ∂x̂_a/∂T̂
                     let mut x = [0.0; 3];
                     let mut dx_dt = [0.0; 3];
                     for a in 0..3 {
+                        let za = &z[a][i * r..i * r + nc];
                         for m in 0..nc {
-                            let zm = z[a][i * r + m];
-                            x[a] += g[m] * t.powi(e(m)) * zm;
-                            dx_dt[a] += g[m] * e(m) as f64 * t.powi(e(m) - 1) * zm;
+                            x[a] += g[m] * pw[m] * za[m];
+                            dx_dt[a] += g[m] * dpw[m] * za[m];
                         }
                     }
                     // physical vector (with the lift on z) and ∂g/∂x̂_a
                     let phys =
                         [0, 1, 2].map(|a| term.unit * x[a] + if a == 2 { term.lift } else { 0.0 });
                     let b2 = term.bound * term.bound;
-                    let groups: Vec<Vec<usize>> = if per_axis && term.lift == 0.0 {
-                        vec![vec![0], vec![1], vec![2]]
+                    let groups: &[std::ops::Range<usize>] = if per_axis && term.lift == 0.0 {
+                        &per_axis_groups
                     } else {
-                        vec![vec![0, 1, 2]]
+                        all_axes
                     };
                     for axes in groups {
-                        let viol = axes.iter().map(|&a| phys[a] * phys[a]).sum::<f64>() / b2 - 1.0;
+                        let viol = axes.clone().map(|a| phys[a] * phys[a]).sum::<f64>() / b2 - 1.0;
                         if viol <= 0.0 {
                             continue;
                         }
                         p += self.weight * viol.powi(3);
                         let d_viol = 3.0 * self.weight * viol * viol;
-                        for &a in &axes {
+                        for a in axes.clone() {
                             // ∂g/∂x̂_a = 2 phys_a unit / b²
                             let c = d_viol * 2.0 * phys[a] * term.unit / b2;
                             grad_th[i] += c * dx_dt[a];
                             for m in 0..nc {
-                                dz[a][i * r + m] += c * g[m] * t.powi(e(m));
+                                dz[a][i * r + m] += c * g[m] * pw[m];
                             }
                         }
                     }

@@ -278,13 +278,14 @@ impl OrderProblem {
             }
             for (i, &t) in th.iter().enumerate() {
                 let zi = &z[i * r..i * r + nc];
+                let pw = powers(t, r);
                 let (mut j, mut dj) = (0.0, 0.0);
                 for a in 0..nc {
                     for b in 0..nc {
                         let e = exponent(a, b);
                         let w = self.od.w[(a, b)] * zi[a] * zi[b];
-                        j += w * t.powi(e);
-                        dj += w * e as f64 * t.powi(e - 1);
+                        j += w * pw[power_index(e, r)];
+                        dj += w * e as f64 * pw[power_index(e - 1, r)];
                     }
                 }
                 cost += j;
@@ -320,13 +321,14 @@ impl OrderProblem {
             sol.hff.solve(&mut lambda);
             let z = &sol.z[ax];
             for (i, &t) in th.iter().enumerate() {
+                let pw = powers(t, r);
                 for a in 0..nc {
                     let Some(fa) = self.var_of[i * r + a] else {
                         continue;
                     };
                     for b in 0..nc {
                         let e = exponent(a, b);
-                        let dr = self.od.w[(a, b)] * e as f64 * t.powi(e - 1);
+                        let dr = self.od.w[(a, b)] * e as f64 * pw[power_index(e - 1, r)];
                         grad[i] -= lambda[fa] * dr * z[i * r + b];
                     }
                 }
@@ -342,12 +344,30 @@ pub(super) struct NodeSolution {
     pub(super) z: Vec<Vec<f64>>,
 }
 
+/// `t^{−2r}, t^{1−2r}, …, t^{−1}`: every power in Eqs. (1) and (3).
+fn powers(t: f64, r: usize) -> [f64; 16] {
+    let mut out = [0.0; 16];
+    let inv = 1.0 / t;
+    let mut x = inv;
+    for k in (0..2 * r).rev() {
+        out[k] = x;
+        x *= inv;
+    }
+    out
+}
+
+/// Index of `t^e` in [`powers`] (`−2r ≤ e ≤ −1`).
+fn power_index(e: i32, r: usize) -> usize {
+    (e + 2 * r as i32) as usize
+}
+
 /// `R_i` of Eq. (1), row-major.
 fn segment_matrix(od: &OrderData, t: f64, exponent: &dyn Fn(usize, usize) -> i32, out: &mut [f64]) {
     let nc = od.nc;
+    let pw = powers(t, od.r);
     for a in 0..nc {
         for b in 0..nc {
-            out[a * nc + b] = od.w[(a, b)] * t.powi(exponent(a, b));
+            out[a * nc + b] = od.w[(a, b)] * pw[power_index(exponent(a, b), od.r)];
         }
     }
 }

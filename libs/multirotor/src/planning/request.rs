@@ -599,7 +599,9 @@ impl Candidates<'_> {
 }
 
 /// Golden-section steps of the uniform-scale search in [`refine_minco`].
-const GOLDEN_STEPS: usize = 8;
+const GOLDEN_STEPS: usize = 5;
+/// First step of the walk down the uniform scale in [`refine_minco`].
+const FIRST_SCALE_STEP: f64 = 0.01;
 
 /// The refinement of [`super::minco`]: the optimum `T*` of `J + k_T Σ T`
 /// without inequality constraints, then the constrained QP at `T*`. When
@@ -609,8 +611,10 @@ const GOLDEN_STEPS: usize = 8;
 /// [`super::time_allocation`]); the optimum of `F` plus the penalty of
 /// [`super::limit_penalty`] (weights `10²` and `10⁴` times `F(T*)`), scaled
 /// onto the limits; and, in constraint mode, where the QP reshapes the
-/// trajectory against binding limits, a golden-section search over a
-/// uniform scale of the best times in `[½, 1]`. The candidate with the lowest
+/// trajectory against binding limits, a search over a uniform scale of the
+/// best times in `[½, 1]` (a walk down from 1 with doubling steps that
+/// brackets the minimum, then, when the walk descended, golden-section
+/// steps in the bracket). The candidate with the lowest
 /// constrained `F` that respects every limit wins; the initial times are
 /// a candidate, so the refinement never raises `F`.
 fn refine_minco(
@@ -658,22 +662,43 @@ fn refine_minco(
         cands.consider(scaled, stats);
         cands.consider(t_pen, stats);
         if setup.enforce {
-            // the QP can reshape the trajectory where the limits bind: a
-            // golden-section search of F(s T) over the uniform scale
-            // s ∈ [½, 1] of the best times so far (infeasible: F = ∞)
+            // the QP can reshape the trajectory where the limits bind:
+            // F(s T) over the uniform scale s ∈ [½, 1] of the best times so
+            // far (infeasible: F = ∞). Walk down from s = 1 with doubling
+            // steps until F stops falling (so at most one infeasible QP on
+            // the walk), then golden-section steps in the bracket.
             let base = cands.best.0.clone();
             let at = |s: f64| {
                 base.iter()
                     .map(|t| (t * s).max(req.refine.t_min_s))
                     .collect()
             };
+            let (mut upper, mut mid, mut f_mid) = (1.0f64, 1.0f64, cands.best.1);
+            let mut step = FIRST_SCALE_STEP;
+            let lower = loop {
+                let s = (mid - step).max(0.5);
+                let f = cands.consider(at(s), stats).unwrap_or(f64::INFINITY);
+                if f >= f_mid || s <= 0.5 {
+                    break s;
+                }
+                (upper, mid, f_mid) = (mid, s, f);
+                step *= 2.0;
+            };
+            // no descent on the first step (1 % shorter): with F(s T)
+            // unimodal its minimum lies in [0.99, 1], next to the value at
+            // s = 1; no golden-section search (each step is a QP with the
+            // limits binding, the dearest candidates of the refinement)
+            let steps = if mid < 1.0 { GOLDEN_STEPS } else { 0 };
             let phi = 0.5 * (5f64.sqrt() - 1.0);
-            let (mut lo, mut hi) = (0.5f64, 1.0f64);
+            let (mut lo, mut hi) = (lower, upper);
             let mut x1 = hi - phi * (hi - lo);
             let mut x2 = lo + phi * (hi - lo);
-            let mut f1 = cands.consider(at(x1), stats).unwrap_or(f64::INFINITY);
-            let mut f2 = cands.consider(at(x2), stats).unwrap_or(f64::INFINITY);
-            for _ in 0..GOLDEN_STEPS {
+            let (mut f1, mut f2) = (f64::INFINITY, f64::INFINITY);
+            if steps > 0 {
+                f1 = cands.consider(at(x1), stats).unwrap_or(f64::INFINITY);
+                f2 = cands.consider(at(x2), stats).unwrap_or(f64::INFINITY);
+            }
+            for _ in 0..steps {
                 if f1 < f2 {
                     (hi, x2, f2) = (x2, x1, f1);
                     x1 = hi - phi * (hi - lo);
