@@ -378,7 +378,7 @@ fn hover_in(wind: &str) -> crate::multirotor::MultirotorState {
     while !p.done() {
         p.frames([0]);
         let tel = telemetry([0.0; 3], None, "hover");
-        p.tick(&TickInput::answered([(0, hover.clone(), tel)]));
+        p.tick(&TickInput::answered([(0, hover, tel)]));
     }
     p.world().body(0).unwrap().state
 }
