@@ -8,39 +8,68 @@ fn f(v: &serde_json::Value) -> f64 {
     v.as_f64().unwrap_or(f64::NAN)
 }
 
-/// Start of the `fly_waypoints` step in `deploy/scenarios/minsnap.toml`, s.
-const MINSNAP_FLY_AT_S: f64 = 3.0;
+/// Start of the `fly_waypoints` step in `deploy/scenarios/minsnap.toml`
+/// and `minsnap-refined.toml`, s.
+const FLY_AT_S: f64 = 3.0;
+/// The default planning latency (`[planning] latency_s`), s: the plan,
+/// made beside the control loop, takes effect this long after the command.
+const PLANNING_LATENCY_S: f64 = 0.2;
 
-#[test]
-fn minsnap_on_the_default_estimator_tracks_within_1_cm() {
-    let run = swarm_up(&shipped("minsnap"), "minsnap", &["--no-coordinator"]).unwrap();
+/// Fly the shipped waypoint scenario `name`: the plan takes effect at the
+/// planning latency, is flown in `track` for at least `min_plan_s`, within
+/// `rms_m` of the agent's reference, through every waypoint of the
+/// scenario file (not the agent's plan) within `waypoint_m`, and then rests
+/// at the last waypoint within 5 mm until the landing.
+fn waypoint_flight(name: &str, min_plan_s: f64, rms_m: f64, waypoint_m: f64) -> Run {
+    let run = swarm_up(&shipped(name), name, &["--no-coordinator"]).unwrap();
     let tel = run.telemetry().unwrap();
-    let (rms, n) = tel.tracking_rms(|r| r.t >= MINSNAP_FLY_AT_S && r.mode == "track");
+    let (rms, n) = tel.tracking_rms(|r| r.t >= FLY_AT_S && r.mode == "track");
     // the agent stays in `track` for the whole plan (it is not refused and
     // the supervisor does not fall back to hover)
-    let t_track = tel.first_time_in(0, "track").unwrap_or(f64::NAN);
+    let t_track = tel
+        .rows
+        .iter()
+        .find(|r| r.t >= FLY_AT_S && r.mode == "track")
+        .map(|r| r.t)
+        .unwrap_or(f64::NAN);
     let back_in_hover = tel
         .rows
         .iter()
-        .find(|r| r.t > MINSNAP_FLY_AT_S + 0.5 && r.mode != "track")
+        .find(|r| r.t > t_track + 0.5 && r.mode != "track")
         .map(|r| r.t)
         .unwrap_or(f64::NAN);
     eprintln!(
-        "minsnap, default estimator, aero off: tracking RMS {:.2} mm over {n} rows ({t_track:.2} s to {back_in_hover:.2} s), est RMSE {:.2} mm",
+        "{name}, default estimator, aero off: tracking RMS {:.2} mm over {n} rows ({t_track:.2} s to {back_in_hover:.2} s), est RMSE {:.2} mm, tick compute p99 {} max {} us",
         rms * 1e3,
-        f(&run.summary["est_rmse_m"]) * 1e3
+        f(&run.summary["est_rmse_m"]) * 1e3,
+        run.summary["tick_compute_p99_us"],
+        run.summary["tick_compute_max_us"]
+    );
+    // telemetry rows are written at 50 Hz
+    let due = FLY_AT_S + PLANNING_LATENCY_S;
+    assert!(
+        t_track >= due - 1e-6 && t_track <= due + 0.021,
+        "the plan took effect at {t_track} s, due at {due} s"
     );
     assert!(n > 100, "{n} rows in track");
-    assert!(back_in_hover - MINSNAP_FLY_AT_S > 5.0, "the plan was flown");
-    assert!(rms <= 0.01, "minsnap RMS {rms:.4} m");
+    assert!(back_in_hover - t_track > min_plan_s, "the plan was flown");
+    assert!(rms <= rms_m, "{name} RMS {rms:.4} m");
+    // and against the path the plant derives from the scenario itself
+    let honest = f(&run.summary["track_rmse_m"]);
+    assert!(
+        honest <= rms_m,
+        "{name}: plant-side track_rmse_m {honest:.4} m"
+    );
     assert_eq!(run.summary["collisions"], 0);
+    assert_eq!(run.summary["missed_ticks"], 0);
+    assert_eq!(run.summary["ok"], true);
     assert_eq!(run.report["agents"][0]["final_mode"], "landed");
 
     // The flown path against the scenario file's waypoints (not the
-    // agent's plan): each passed, in order, within the tracking bound.
-    let sc = commanded::load(&shipped("minsnap")).unwrap();
+    // agent's plan): each passed, in order, within the bound.
+    let sc = commanded::load(&shipped(name)).unwrap();
     let st = commanded::step(&sc, 0, |c| matches!(c, CommandKind::FlyWaypoints { .. })).unwrap();
-    assert_eq!(st.at_s, MINSNAP_FLY_AT_S);
+    assert_eq!(st.at_s, FLY_AT_S);
     let CommandKind::FlyWaypoints { waypoints, .. } = &st.command else {
         unreachable!()
     };
@@ -54,25 +83,42 @@ fn minsnap_on_the_default_estimator_tracks_within_1_cm() {
     for (w, p) in wps.iter().zip(&passes) {
         if let Some((d, t)) = p {
             eprintln!(
-                "minsnap: waypoint {w:?} passed at {t:.2} s, closest {:.2} mm",
+                "{name}: waypoint {w:?} passed at {t:.2} s, closest {:.2} mm",
                 d * 1e3
             );
         }
     }
-    commanded::waypoints_within(&passes, 0.01).unwrap();
+    commanded::waypoints_within(&passes, waypoint_m).unwrap();
     // then at rest at the last waypoint until the landing (hover bound, 5 mm)
     let land = commanded::step(&sc, 0, |c| matches!(c, CommandKind::Land { .. })).unwrap();
     let rest = commanded::rest_point(&sc, 0, land.at_s)
         .unwrap()
         .expect("a rest point");
-    let hover = tel.window(0, (st.at_s, land.at_s), Some("hover"));
+    let hover = tel.window(0, (t_track, land.at_s), Some("hover"));
     let h = commanded::point(&hover, rest);
     eprintln!(
-        "minsnap: at the last waypoint {rest:?} after the plan: RMS {:.2} mm over {} rows",
+        "{name}: at the last waypoint {rest:?} after the plan: RMS {:.2} mm over {} rows",
         h.rms_m * 1e3,
         h.n
     );
     h.within(0.005, 25).unwrap();
+    run
+}
+
+#[test]
+fn minsnap_on_the_default_estimator_tracks_within_1_cm() {
+    waypoint_flight("minsnap", 5.0, 0.01, 0.01);
+}
+
+/// Twelve waypoints with refined segment times, planned beside the control
+/// loop: flown within 2 cm, no tick missed while the worker planned, and
+/// the plan neither refused nor missed.
+#[test]
+fn twelve_refined_waypoints_are_planned_beside_the_loop_and_flown_within_2_cm() {
+    let run = waypoint_flight("minsnap-refined", 20.0, 0.02, 0.02);
+    let log = std::fs::read_to_string(run.dir.join("agent-0.log")).unwrap();
+    assert!(log.contains("plan due"), "{log}");
+    assert!(!log.contains("missed its deadline"), "{log}");
 }
 
 #[test]
