@@ -12,8 +12,9 @@
 //! projected step `T ← max(T e^{−αg}, T_min)` with Armijo backtracking. An
 //! evaluation that is infeasible (constraint mode) or breaks a sampled
 //! limit (time-scaling mode) counts as `F = ∞`, so every accepted iterate
-//! respects the limits. Each iteration costs `2M + O(1)` QP solves, each of
-//! them `O(M³)` (dense factorisations): this is what made it slow.
+//! respects the limits. Each iteration costs `2M + O(1)` QP solves (each
+//! `O(M³)` with the dense factorisations of the time): this is what made it
+//! slow.
 
 use super::error::PlanError;
 use super::request::{plan_with, PlanRequest, PlanResult, Refinement};
