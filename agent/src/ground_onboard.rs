@@ -31,8 +31,7 @@ use swarm_proto::operator::CommandKind;
 use swarm_proto::plant_to_agent::SensorFrame;
 use swarm_proto::SCHEMA_VERSION;
 
-/// The control rate the wheel PI gains are designed for, Hz.
-pub const GROUND_CONTROL_HZ: f64 = 1000.0;
+pub use swarm_core::diff_drive::GROUND_CONTROL_HZ;
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum GroundOnboardError {

@@ -40,8 +40,7 @@ use crate::world::World;
 /// Eurobot's height limit for a robot (rules: 350 mm), used as the height of
 /// the footprint cylinder against multirotors, m.
 pub const ROBOT_HEIGHT_M: f64 = 0.35;
-/// The rate the agents' wheel PI gains are derived for, Hz (`wheel_pi.rs`).
-pub const GROUND_CONTROL_HZ: f64 = 1000.0;
+pub use swarm_core::diff_drive::GROUND_CONTROL_HZ;
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum GroundWorldError {

@@ -1,5 +1,5 @@
 //! Differential-drive ground robot description (the Eurobot robot of the
-//! report `001`, "LMECA2732 Robotics, group 5").
+//! UCLouvain LMECA2732 Robotics project report, group 5: "the report" below).
 //!
 //! Two driven wheels of radius `wheel_radius_m` on an axle of length
 //! `track_width_m`, each driven by a brushed DC motor through a gearhead
@@ -11,6 +11,10 @@
 use serde::{Deserialize, Serialize};
 
 use crate::vehicle::VehicleError;
+
+/// The control rate the wheel PI gains are designed for (period 1 ms), Hz:
+/// ground robots need `sim.control_hz = sim.physics_hz =` this.
+pub const GROUND_CONTROL_HZ: f64 = 1000.0;
 
 /// Parameters of a differential-drive robot with DC motors, encoders and a
 /// laser tower. Loaded from a vehicle file with `kind = "diff_drive"`.
