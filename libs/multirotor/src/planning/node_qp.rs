@@ -58,8 +58,9 @@
 //! (relative `10⁻⁹`). Each QP is a relaxation of the full one: its cost is
 //! a lower bound and its infeasibility proves the full problem infeasible,
 //! and the final solution satisfies every sample, so it is the optimum of
-//! the full QP with a fraction of its rows. After 12 rounds (never seen
-//! in the tests) every sample joins.
+//! the full QP with a fraction of its rows. Every round adds at least one
+//! sample, so the loop ends; after 12 rounds every sample joins (a bound on
+//! the work, not a tolerance).
 //!
 //! `H_ff` couples only neighbouring nodes; it is built as a band matrix
 //! ([`super::minco::BandCholesky`]) and `y₀` comes from its band Cholesky
@@ -653,7 +654,7 @@ impl<'a> NodeQp<'a> {
                 break;
             }
             force = false;
-            // after MAX_ROUNDS (not seen): every sample
+            // after MAX_ROUNDS: every sample
             let threshold = if round < MAX_ROUNDS {
                 NEAR_ACTIVE
             } else {
