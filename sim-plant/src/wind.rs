@@ -302,11 +302,6 @@ impl WindField {
             .sum();
         Some(wind.step(rng) + gusts)
     }
-
-    /// The ids of the vehicles with wind, ascending.
-    pub fn ids(&self) -> impl Iterator<Item = u32> + '_ {
-        self.vehicles.keys().copied()
-    }
 }
 
 fn positive(name: &'static str, value: f64) -> Result<(), WindError> {

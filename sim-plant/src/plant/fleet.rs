@@ -239,9 +239,9 @@ impl Worlds {
     }
 
     /// One physics step of `dt` s ending at `t_end` s: the multirotors (RK4,
-    /// contacts, in the wind of the step), then the ground robots against the multirotors' new
-    /// positions, then the multirotors' sensors. Returns the ground events
-    /// and the air events of the step.
+    /// contacts, in the wind of the step), then the ground robots against
+    /// the multirotors' new positions, then the multirotors' sensors.
+    /// Returns the ground events and the air events of the step.
     pub fn step(&mut self, t_end: f64, dt: f64) -> (Vec<GroundEvent>, Vec<WorldEvent>) {
         self.air.blow(t_end - dt);
         let air_events = self.air.world.step(dt);
