@@ -154,7 +154,7 @@ impl GroundOnboard {
 mod tests {
     use super::*;
     use std::path::Path;
-    use swarm_core::vehicle::{default_vehicle_dir, VehicleSpec};
+    use swarm_core::vehicle::VehicleSpec;
 
     const SCENARIO: &str = r#"
 name = "g"
@@ -171,10 +171,7 @@ p = [5.27, 1.68, 0.0]
 "#;
 
     fn eurobot() -> DiffDriveParams {
-        match VehicleSpec::resolve("eurobot", &default_vehicle_dir()) {
-            Ok(VehicleSpec::DiffDrive(p)) => p,
-            other => panic!("eurobot.toml: {other:?}"),
-        }
+        VehicleSpec::shipped_diff_drive("eurobot").expect("a shipped vehicle")
     }
 
     fn build(text: &str) -> Result<GroundOnboard, GroundOnboardError> {

@@ -306,13 +306,10 @@ pub fn build(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use swarm_core::vehicle::{default_vehicle_dir, VehicleSpec};
+    use swarm_core::vehicle::VehicleSpec;
 
     fn crazyflie() -> MultirotorParams {
-        match VehicleSpec::resolve("crazyflie", &default_vehicle_dir()) {
-            Ok(VehicleSpec::Multirotor(p)) => p,
-            _ => panic!("crazyflie is a multirotor"),
-        }
+        VehicleSpec::shipped_multirotor("crazyflie").expect("a shipped vehicle")
     }
 
     fn ctx(mode: Mode, current: &Reference) -> ReferenceContext<'_> {

@@ -54,7 +54,7 @@ pub struct Finished {
 pub enum Collected {
     /// The plan (or why it could not be made), and how long the tick
     /// waited for it, µs (0 when it was done in time).
-    Done(Finished, f64),
+    Done(Box<Finished>, f64),
     /// Not done within the wait: refused; waited this long, µs.
     Missed(f64),
 }
@@ -177,7 +177,7 @@ impl Planner {
             Some(f) => {
                 self.stats.collected += 1;
                 self.stats.compute_max_us = self.stats.compute_max_us.max(f.compute_us);
-                Collected::Done(f, waited_us)
+                Collected::Done(Box::new(f), waited_us)
             }
             None => {
                 self.stats.missed += 1;
@@ -266,16 +266,13 @@ impl PlannerPort {
 mod tests {
     use super::*;
     use nalgebra::Vector3;
-    use swarm_core::vehicle::{default_vehicle_dir, VehicleSpec};
+    use swarm_core::vehicle::VehicleSpec;
     use swarm_multirotor::planning::fly::FlyOptions;
     use swarm_proto::operator::CommandWaypoint;
     use swarm_proto::trajectory::FlatOutputs;
 
     fn crazyflie() -> MultirotorParams {
-        match VehicleSpec::resolve("crazyflie", &default_vehicle_dir()) {
-            Ok(VehicleSpec::Multirotor(p)) => p,
-            _ => panic!("crazyflie is a multirotor"),
-        }
+        VehicleSpec::shipped_multirotor("crazyflie").expect("a shipped vehicle")
     }
 
     fn ticket(id: u64, n: usize, refine: bool) -> PlanTicket {

@@ -3,7 +3,7 @@
 //! state, no network. Print the figures with `-- --nocapture`.
 
 use nalgebra::Vector3;
-use swarm_core::vehicle::{default_vehicle_dir, MultirotorParams, VehicleSpec};
+use swarm_core::vehicle::{MultirotorParams, VehicleSpec};
 use swarm_multirotor::control::{flat_to_rotor_speeds, Se3Controller, Se3Gains, VehicleState};
 use swarm_plant::multirotor::{ModelOptions, Multirotor, MultirotorState};
 use swarm_proto::trajectory::FlatOutputs;
@@ -12,10 +12,7 @@ const CTRL_DT: f64 = 0.005;
 const PLANT_SUBSTEPS: usize = 5;
 
 fn vehicle(name: &str) -> MultirotorParams {
-    match VehicleSpec::resolve(name, &default_vehicle_dir()).expect("shipped vehicle") {
-        VehicleSpec::Multirotor(m) => m,
-        VehicleSpec::DiffDrive(_) => panic!("{name} is not a multirotor"),
-    }
+    VehicleSpec::shipped_multirotor(name).expect("a shipped vehicle")
 }
 
 fn seen(s: &MultirotorState) -> VehicleState {

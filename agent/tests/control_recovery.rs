@@ -5,7 +5,7 @@
 
 use nalgebra::Vector3;
 use swarm_core::so3;
-use swarm_core::vehicle::{default_vehicle_dir, MultirotorParams, VehicleSpec};
+use swarm_core::vehicle::{MultirotorParams, VehicleSpec};
 use swarm_multirotor::control::{Mode, Supervisor, SupervisorConfig, VehicleState};
 use swarm_plant::multirotor::{ModelOptions, Multirotor, MultirotorState};
 use swarm_proto::trajectory::FlatOutputs;
@@ -14,10 +14,7 @@ const CTRL_DT: f64 = 0.005;
 const SUBSTEPS: usize = 5;
 
 fn vehicle(name: &str) -> MultirotorParams {
-    match VehicleSpec::resolve(name, &default_vehicle_dir()).expect("shipped vehicle") {
-        VehicleSpec::Multirotor(m) => m,
-        VehicleSpec::DiffDrive(_) => panic!("{name} is not a multirotor"),
-    }
+    VehicleSpec::shipped_multirotor(name).expect("a shipped vehicle")
 }
 
 struct Recovery {

@@ -3,15 +3,12 @@
 //! speed feedback at 1 kHz, as on the robot.
 
 use swarm_core::diff_drive::DiffDriveParams;
-use swarm_core::vehicle::{default_vehicle_dir, VehicleSpec};
+use swarm_core::vehicle::VehicleSpec;
 use swarm_ground::wheel_pi::{TickSpeed, WheelPi, WheelPiGains};
 use swarm_plant::ground::dc_motor::LoadedWheel;
 
 fn eurobot() -> DiffDriveParams {
-    match VehicleSpec::resolve("eurobot", &default_vehicle_dir()) {
-        Ok(VehicleSpec::DiffDrive(p)) => p,
-        other => panic!("eurobot.toml: {other:?}"),
-    }
+    VehicleSpec::shipped_diff_drive("eurobot").expect("a shipped vehicle")
 }
 
 struct Trace {

@@ -11,17 +11,14 @@ use swarm_core::scenario::{
     BaroConfig, GpsConfig, SensorsConfig, SimConfig, WorldBox, WorldConfig,
 };
 use swarm_core::so3;
-use swarm_core::vehicle::{default_vehicle_dir, MultirotorParams, VehicleSpec};
+use swarm_core::vehicle::{MultirotorParams, VehicleSpec};
 use swarm_plant::multirotor::{ModelOptions, Multirotor, MultirotorState};
 use swarm_plant::sensors::{FaultsConfig, SensorSuite};
 use swarm_plant::world::World;
 use swarm_proto::plant_to_agent::SensorFrame;
 
 fn crazyflie() -> MultirotorParams {
-    match VehicleSpec::resolve("crazyflie", &default_vehicle_dir()) {
-        Ok(VehicleSpec::Multirotor(m)) => m,
-        other => panic!("crazyflie vehicle file: {other:?}"),
-    }
+    VehicleSpec::shipped_multirotor("crazyflie").expect("a shipped vehicle")
 }
 
 fn moving_state(p: &MultirotorParams) -> MultirotorState {

@@ -247,13 +247,10 @@ impl CommandedPath {
 mod tests {
     use super::*;
     use std::path::Path;
-    use swarm_core::vehicle::{default_vehicle_dir, VehicleSpec};
+    use swarm_core::vehicle::VehicleSpec;
 
     fn crazyflie() -> MultirotorParams {
-        match VehicleSpec::resolve("crazyflie", &default_vehicle_dir()).unwrap() {
-            VehicleSpec::Multirotor(m) => m,
-            VehicleSpec::DiffDrive(_) => unreachable!(),
-        }
+        VehicleSpec::shipped_multirotor("crazyflie").expect("a shipped vehicle")
     }
 
     fn path(mission: &str, vehicle: &str) -> CommandedPath {

@@ -439,13 +439,10 @@ fn nearest_obstacle(layout: &ArenaLayout, p: [f64; 2]) -> usize {
 mod tests {
     use super::*;
     use swarm_core::scenario::{EstimatorKind, OpponentScript, TableConfig};
-    use swarm_core::vehicle::{default_vehicle_dir, VehicleSpec};
+    use swarm_core::vehicle::VehicleSpec;
 
     fn eurobot() -> DiffDriveParams {
-        match VehicleSpec::resolve("eurobot", &default_vehicle_dir()) {
-            Ok(VehicleSpec::DiffDrive(p)) => p,
-            other => panic!("eurobot.toml: {other:?}"),
-        }
+        VehicleSpec::shipped_diff_drive("eurobot").expect("a shipped vehicle")
     }
 
     fn sim_1khz() -> SimConfig {

@@ -368,13 +368,10 @@ impl Multirotor {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use swarm_core::vehicle::{default_vehicle_dir, VehicleSpec};
+    use swarm_core::vehicle::VehicleSpec;
 
     pub(crate) fn vehicle(name: &str) -> MultirotorParams {
-        match VehicleSpec::resolve(name, &default_vehicle_dir()) {
-            Ok(VehicleSpec::Multirotor(m)) => m,
-            other => panic!("{name}: {other:?}"),
-        }
+        VehicleSpec::shipped_multirotor(name).expect("a shipped vehicle")
     }
 
     fn model(name: &str, aero: bool, motor_lag: bool) -> Multirotor {

@@ -1,7 +1,7 @@
 use super::*;
 use proptest::prelude::*;
 use std::path::Path;
-use swarm_core::vehicle::{default_vehicle_dir, VehicleSpec};
+use swarm_core::vehicle::VehicleSpec;
 use swarm_proto::agent_to_agent::SlotAge;
 use swarm_proto::operator::{CommandWaypoint, FormationShape, RollPass};
 use swarm_proto::plant_to_agent::ImuSample;
@@ -9,10 +9,7 @@ use swarm_proto::trajectory::Segment;
 use swarm_proto::SCHEMA_VERSION;
 
 fn crazyflie() -> MultirotorParams {
-    match VehicleSpec::resolve("crazyflie", &default_vehicle_dir()).unwrap() {
-        VehicleSpec::Multirotor(m) => m,
-        _ => panic!("crazyflie is a multirotor"),
-    }
+    VehicleSpec::shipped_multirotor("crazyflie").expect("a shipped vehicle")
 }
 
 /// One crazyflie at the origin, flight volume [-5, 5] × [-5, 5] × [-1, 4] m.

@@ -28,10 +28,7 @@ pub fn scenario(name: &str) -> Scenario {
 
 /// A shipped multirotor of `sim-plant/vehicles/`.
 pub fn vehicle(name: &str) -> MultirotorParams {
-    match VehicleSpec::resolve(name, &default_vehicle_dir()).expect("shipped vehicle") {
-        VehicleSpec::Multirotor(m) => m,
-        VehicleSpec::DiffDrive(_) => panic!("{name} is not a multirotor"),
-    }
+    VehicleSpec::shipped_multirotor(name).expect("a shipped vehicle")
 }
 
 /// One control tick of a run.

@@ -117,6 +117,30 @@ impl VehicleSpec {
             VehicleSpec::DiffDrive(d) => d.validate(),
         }
     }
+
+    /// The shipped multirotor `name` ([`default_vehicle_dir`]).
+    pub fn shipped_multirotor(name: &str) -> Result<MultirotorParams, VehicleError> {
+        match Self::resolve(name, &default_vehicle_dir())? {
+            VehicleSpec::Multirotor(m) => Ok(m),
+            VehicleSpec::DiffDrive(_) => Err(VehicleError::Invalid {
+                name: name.to_string(),
+                message: "is a diff_drive vehicle, not a multirotor".into(),
+            }),
+        }
+    }
+
+    /// The shipped differential-drive robot `name` ([`default_vehicle_dir`]).
+    pub fn shipped_diff_drive(
+        name: &str,
+    ) -> Result<crate::diff_drive::DiffDriveParams, VehicleError> {
+        match Self::resolve(name, &default_vehicle_dir())? {
+            VehicleSpec::DiffDrive(d) => Ok(d),
+            VehicleSpec::Multirotor(_) => Err(VehicleError::Invalid {
+                name: name.to_string(),
+                message: "is a multirotor, not a diff_drive vehicle".into(),
+            }),
+        }
+    }
 }
 
 /// Directory of the vehicle files shipped with the project.

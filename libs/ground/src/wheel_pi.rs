@@ -241,13 +241,10 @@ impl TickSpeed {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use swarm_core::vehicle::{default_vehicle_dir, VehicleSpec};
+    use swarm_core::vehicle::VehicleSpec;
 
     fn eurobot() -> DiffDriveParams {
-        match VehicleSpec::resolve("eurobot", &default_vehicle_dir()) {
-            Ok(VehicleSpec::DiffDrive(p)) => p,
-            other => panic!("eurobot.toml: {other:?}"),
-        }
+        VehicleSpec::shipped_diff_drive("eurobot").expect("a shipped vehicle")
     }
 
     /// The compensated plant `ω̇ = b₀ u_PI − a ω` closed with the discrete

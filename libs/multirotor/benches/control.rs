@@ -4,15 +4,12 @@
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use nalgebra::Vector3;
-use swarm_core::vehicle::{default_vehicle_dir, MultirotorParams, VehicleSpec};
+use swarm_core::vehicle::{MultirotorParams, VehicleSpec};
 use swarm_multirotor::control::{flat_to_state, Allocator, Se3Controller, Se3Gains, VehicleState};
 use swarm_proto::trajectory::FlatOutputs;
 
 fn crazyflie() -> MultirotorParams {
-    match VehicleSpec::resolve("crazyflie", &default_vehicle_dir()) {
-        Ok(VehicleSpec::Multirotor(m)) => m,
-        _ => panic!("shipped crazyflie vehicle file missing"),
-    }
+    VehicleSpec::shipped_multirotor("crazyflie").expect("a shipped vehicle")
 }
 
 fn reference() -> FlatOutputs {

@@ -211,13 +211,10 @@ impl LoadedWheel {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use swarm_core::vehicle::{default_vehicle_dir, VehicleSpec};
+    use swarm_core::vehicle::VehicleSpec;
 
     pub(crate) fn eurobot() -> DiffDriveParams {
-        match VehicleSpec::resolve("eurobot", &default_vehicle_dir()) {
-            Ok(VehicleSpec::DiffDrive(p)) => p,
-            other => panic!("eurobot.toml: {other:?}"),
-        }
+        VehicleSpec::shipped_diff_drive("eurobot").expect("a shipped vehicle")
     }
 
     #[test]

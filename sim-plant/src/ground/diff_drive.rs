@@ -465,13 +465,10 @@ pub fn footprint_corners(p: &DiffDriveParams, pose: Pose2) -> [[f64; 2]; 4] {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use swarm_core::vehicle::{default_vehicle_dir, VehicleSpec};
+    use swarm_core::vehicle::VehicleSpec;
 
     fn eurobot() -> DiffDriveParams {
-        match VehicleSpec::resolve("eurobot", &default_vehicle_dir()) {
-            Ok(VehicleSpec::DiffDrive(p)) => p,
-            other => panic!("eurobot.toml: {other:?}"),
-        }
+        VehicleSpec::shipped_diff_drive("eurobot").expect("a shipped vehicle")
     }
 
     fn no_slip() -> SlipModel {

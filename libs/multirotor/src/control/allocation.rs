@@ -144,13 +144,10 @@ impl Allocator {
 pub(crate) mod tests {
     use super::*;
     use proptest::prelude::*;
-    use swarm_core::vehicle::{default_vehicle_dir, VehicleSpec};
+    use swarm_core::vehicle::VehicleSpec;
 
     pub(crate) fn vehicle(name: &str) -> MultirotorParams {
-        match VehicleSpec::resolve(name, &default_vehicle_dir()).expect("shipped vehicle") {
-            VehicleSpec::Multirotor(m) => m,
-            VehicleSpec::DiffDrive(_) => panic!("not a multirotor"),
-        }
+        VehicleSpec::shipped_multirotor(name).expect("a shipped vehicle")
     }
 
     #[test]
