@@ -13,7 +13,11 @@
 //! goals, `x y z` little-endian f64, for `docs/examples/capt_scipy.py` and
 //! `swarm bench capt-query --instances DIR`), `CAPT_DENSE_CHECK_MAX` (run
 //! the dense `lsap` oracle up to this `N`, default 5000; 0 disables),
-//! `CAPT_WRITE_ONLY=1` (with `CAPT_INSTANCES_DIR`: write, do not solve).
+//! `CAPT_WRITE_ONLY=1` (with `CAPT_INSTANCES_DIR`: write, do not solve),
+//! `CAPT_AUCTION=0` (no auction warm start: the solver as it was),
+//! `CAPT_AUCTION_FRACTION`, `CAPT_AUCTION_WARM`, `CAPT_AUCTION_THETA`,
+//! `CAPT_AUCTION_COARSE_MIN`, `CAPT_AUCTION_RATIO`, `CAPT_AUCTION_LINEAR`, `CAPT_MULTISCALE_TRIGGER`, `CAPT_MULTISCALE_RATIO`
+//! (override the assignment configuration).
 //!
 //! Memory: the peak resident set (`VmHWM` of `/proc/self/status`) is reset
 //! before each solve (`/proc/self/clear_refs`, Linux) and read after it.
@@ -200,7 +204,36 @@ fn main() {
     {
         config.assignment.multiscale_ratio = r;
     }
-    println!("| family | N | capt::solve, wall (s) | CPU (s) | assignment alone, 2nd run, wall (s) | peak RSS (MiB) | certified | coarse levels | rounds | pairs added | searches / scanned columns | cost (m²) | lsap cost, rel. diff |");
+    if let Some(t) = std::env::var("CAPT_MULTISCALE_TRIGGER")
+        .ok()
+        .and_then(|v| v.parse().ok())
+    {
+        config.assignment.multiscale_trigger = t;
+    }
+    if let Ok(v) = std::env::var("CAPT_AUCTION") {
+        config.assignment.auction = v != "0";
+    }
+    let env_f64 = |name: &str| std::env::var(name).ok().and_then(|v| v.parse::<f64>().ok());
+    let auction = &mut config.assignment.auction_config;
+    if let Some(f) = env_f64("CAPT_AUCTION_FRACTION") {
+        auction.final_fraction = f;
+    }
+    if let Some(f) = env_f64("CAPT_AUCTION_WARM") {
+        auction.warm_start_fraction = f;
+    }
+    if let Some(f) = env_f64("CAPT_AUCTION_THETA") {
+        auction.scaling = f;
+    }
+    if let Some(f) = env_f64("CAPT_AUCTION_COARSE_MIN") {
+        auction.coarse_min_robots = f as usize;
+    }
+    if let Some(f) = env_f64("CAPT_AUCTION_LINEAR") {
+        auction.linear_bounds = f != 0.0;
+    }
+    if let Some(f) = env_f64("CAPT_AUCTION_RATIO") {
+        auction.coarse_ratio = f as usize;
+    }
+    println!("| family | N | capt::solve, wall (s) | CPU (s) | assignment alone, 2nd run, wall (s) | peak RSS (MiB) | certified | coarse levels / auction bids | rounds | pairs added | searches / scanned columns | cost (m²) | lsap cost, rel. diff |");
     println!("|---|---:|---:|---:|---:|---:|:---:|---:|---:|---:|---:|---:|---:|");
     for &n in &sizes {
         for family in FAMILIES {
@@ -251,9 +284,10 @@ fn main() {
             };
             let c = &sol.certificate;
             println!(
-                "| {family} | {n} | {total:.2} | {cpu} | {assign:.2} | {hwm} | {} | {} | {} | {} | {} / {} | {:.6e} | {dense} |",
+                "| {family} | {n} | {total:.2} | {cpu} | {assign:.2} | {hwm} | {} | {} / {} | {} | {} | {} / {} | {:.6e} | {dense} |",
                 if c.certified { "yes" } else { "NO" },
                 c.coarse_levels,
+                c.auction_bids,
                 c.rounds,
                 c.pairs_added,
                 c.searches,

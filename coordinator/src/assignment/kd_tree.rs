@@ -45,6 +45,9 @@ pub struct KdTree {
     parent: Vec<u32>,
     /// Leaf holding each point.
     leaf_of: Vec<u32>,
+    /// Linear lower models of the weights, one per node (empty: none; see
+    /// [`KdTree::fit_linear_bounds`]): `w_j >= a·p_j + m` on the subtree.
+    linear_bounds: Vec<([f64; 3], f64)>,
 }
 
 /// Squared Euclidean distance, m² (the cost of centralized CAPT, Turpin et al. 2014).
@@ -105,6 +108,7 @@ impl KdTree {
             weights: vec![0.0; n],
             parent: Vec::new(),
             leaf_of: vec![0; n],
+            linear_bounds: Vec::new(),
         };
         if n > 0 {
             tree.build(0, n);
@@ -181,6 +185,7 @@ impl KdTree {
         debug_assert_eq!(weights.len(), self.points.len());
         self.weights.clear();
         self.weights.extend_from_slice(weights);
+        self.linear_bounds.clear();
         // Children have larger ids than their parent: sweep backwards.
         for id in (0..self.nodes.len()).rev() {
             let node = &self.nodes[id];
@@ -199,7 +204,12 @@ impl KdTree {
 
     /// Changes the weight of point `j` (after [`KdTree::set_weights`]),
     /// O(log n).
+    /// Lowering a weight drops the linear bounds of
+    /// [`KdTree::fit_linear_bounds`]; raising it keeps them (still valid).
     pub fn set_weight(&mut self, j: usize, w: f64) {
+        if w < self.weights[j] {
+            self.linear_bounds.clear();
+        }
         self.weights[j] = w;
         let mut id = self.leaf_of[j];
         let node = &self.nodes[id as usize];
@@ -337,6 +347,121 @@ impl KdTree {
         for (child, b) in order {
             if b < best.1 {
                 self.weighted_nearest_rec(child, q, best);
+            }
+        }
+    }
+
+    /// Fits, for every node, a linear lower model of the current weights
+    /// on its subtree: the least-squares slope `a` of `w` over the points,
+    /// and `m = min_j (w_j - a·p_j)`, so `w_j >= a·p_j + m` there. Then
+    /// `|q - p|² + w >= |p - (q - a/2)|² + a·q - |a|²/4 + m` bounds the
+    /// values of a whole box (complete the square), which is tight when the
+    /// weights are locally close to linear, as transport prices are (the
+    /// gradient of a Kantorovich potential), where the plain bound
+    /// `dist² + min w` is off by `|a|` times the box size. Used by
+    /// [`KdTree::weighted_two_nearest`] until [`KdTree::set_weights`] or a
+    /// lowered [`KdTree::set_weight`]; raised weights keep the bound valid
+    /// (a lower bound of lower weights). O(n log n).
+    pub fn fit_linear_bounds(&mut self) {
+        let mut bounds = Vec::with_capacity(self.nodes.len());
+        for node in &self.nodes {
+            let idx = &self.order[node.start as usize..node.end as usize];
+            let k = idx.len().max(1) as f64;
+            let mut mean = [0.0; 3];
+            let mut wm = 0.0;
+            for &i in idx {
+                let p = &self.points[i as usize];
+                for d in 0..3 {
+                    mean[d] += p[d] / k;
+                }
+                wm += self.weights[i as usize] / k;
+            }
+            let mut cov = nalgebra::Matrix3::<f64>::zeros();
+            let mut cw = nalgebra::Vector3::<f64>::zeros();
+            for &i in idx {
+                let p = &self.points[i as usize];
+                let d = nalgebra::Vector3::new(p[0] - mean[0], p[1] - mean[1], p[2] - mean[2]);
+                cov += d * d.transpose();
+                cw += d * (self.weights[i as usize] - wm);
+            }
+            // Regularised (flat or collinear boxes): any slope gives a valid
+            // bound, since m is computed for it.
+            let reg = 1e-9 * cov.trace() + f64::MIN_POSITIVE;
+            let a = (cov + nalgebra::Matrix3::identity() * reg)
+                .try_inverse()
+                .map(|inv| inv * cw)
+                .filter(|a| a.iter().all(|x| x.is_finite()))
+                .map_or([0.0; 3], |a| [a[0], a[1], a[2]]);
+            let m = idx
+                .iter()
+                .map(|&i| {
+                    let p = &self.points[i as usize];
+                    self.weights[i as usize] - (a[0] * p[0] + a[1] * p[1] + a[2] * p[2])
+                })
+                .fold(f64::INFINITY, f64::min);
+            bounds.push((a, m));
+        }
+        self.linear_bounds = bounds;
+    }
+
+    /// Lower bound of `|q - p_j|² + w_j` over the subtree of `id`: the
+    /// larger of `dist²(q, box) + min w` and the linear bound of
+    /// [`KdTree::fit_linear_bounds`] when fitted.
+    #[inline]
+    fn node_bound(&self, id: u32, q: &[f64; 3]) -> f64 {
+        let node = &self.nodes[id as usize];
+        let plain = box_dist2(q, &node.lo, &node.hi) + self.node_min_weight[id as usize];
+        match self.linear_bounds.get(id as usize) {
+            Some(&(a, m)) if m.is_finite() => {
+                let c = [q[0] - 0.5 * a[0], q[1] - 0.5 * a[1], q[2] - 0.5 * a[2]];
+                let aq = a[0] * q[0] + a[1] * q[1] + a[2] * q[2];
+                let aa = a[0] * a[0] + a[1] * a[1] + a[2] * a[2];
+                plain.max(box_dist2(&c, &node.lo, &node.hi) + aq - 0.25 * aa + m)
+            }
+            _ => plain,
+        }
+    }
+
+    /// The two points of smallest `|q - p_j|² + w_j` (weights of
+    /// [`KdTree::set_weights`]), smallest first, as `(index, value)`;
+    /// missing ones are `(u32::MAX, ∞)`. The bid query of the auction
+    /// ([`super::auction`]), without the heap of
+    /// [`KdTree::weighted_k_nearest_below`].
+    pub fn weighted_two_nearest(&self, q: &[f64; 3]) -> [(u32, f64); 2] {
+        let mut best = [(u32::MAX, f64::INFINITY); 2];
+        if !self.is_empty() {
+            self.weighted_two_rec(0, q, &mut best);
+        }
+        best
+    }
+
+    fn weighted_two_rec(&self, id: u32, q: &[f64; 3], best: &mut [(u32, f64); 2]) {
+        let node = &self.nodes[id as usize];
+        if node.left == NO_CHILD {
+            for &i in &self.order[node.start as usize..node.end as usize] {
+                let val = squared_distance(q, &self.points[i as usize]) + self.weights[i as usize];
+                if val < best[1].1 {
+                    if val < best[0].1 {
+                        best[1] = best[0];
+                        best[0] = (i, val);
+                    } else {
+                        best[1] = (i, val);
+                    }
+                }
+            }
+            return;
+        }
+        let (l, r) = (node.left, node.right);
+        let bl = self.node_bound(l, q);
+        let br = self.node_bound(r, q);
+        let order = if bl <= br {
+            [(l, bl), (r, br)]
+        } else {
+            [(r, br), (l, bl)]
+        };
+        for (child, b) in order {
+            if b < best[1].1 {
+                self.weighted_two_rec(child, q, best);
             }
         }
     }
@@ -507,6 +632,43 @@ mod tests {
             assert_eq!(best.len(), count.min(3));
             for (a, b) in best.iter().zip(&vals) {
                 assert_eq!(a.1, *b);
+            }
+        }
+    }
+
+    #[test]
+    fn two_nearest_with_linear_bounds_matches_brute_force() {
+        // Weights close to linear (transport prices) plus noise, and a flat
+        // cloud (z = 0, singular covariances): the linear bounds must stay
+        // lower bounds, also after weights are raised one by one.
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        for flat in [false, true] {
+            let pts: Vec<[f64; 3]> = random_points(700, 13)
+                .into_iter()
+                .map(|p| if flat { [p[0], p[1], 0.0] } else { p })
+                .collect();
+            let mut tree = KdTree::new(&pts);
+            let mut w: Vec<f64> = pts
+                .iter()
+                .map(|p| 2.0 + 0.8 * p[0] - 0.5 * p[1] + 0.05 * rng.gen::<f64>())
+                .collect();
+            tree.set_weights(&w);
+            tree.fit_linear_bounds();
+            for (step, q) in random_points(60, 14).into_iter().enumerate() {
+                let mut vals: Vec<(f64, u32)> = pts
+                    .iter()
+                    .zip(&w)
+                    .enumerate()
+                    .map(|(j, (p, wj))| (squared_distance(&q, p) + wj, j as u32))
+                    .collect();
+                vals.sort_by(|a, b| a.0.total_cmp(&b.0));
+                let got = tree.weighted_two_nearest(&q);
+                assert_eq!(got[0].1, vals[0].0);
+                assert_eq!(got[1].1, vals[1].0);
+                // Raise the winner's weight (as a bid does).
+                let j = got[0].0 as usize;
+                w[j] += 0.1 * (step + 1) as f64;
+                tree.set_weight(j, w[j]);
             }
         }
     }

@@ -5,10 +5,14 @@
 //!
 //! Method ([`solve_assignment`]):
 //!
-//! 0. for large square problems (`M = N >= multiscale_min_robots`), initial
-//!    column duals `v` from a coarse level: the same problem on `N / r`
-//!    random starts and goals, solved recursively, its duals prolonged to
-//!    all goals by the c-transform ([`multiscale`]); otherwise `v = 0`;
+//! 0. for large square problems (`M = N >= multiscale_min_robots`) whose
+//!    first zero-dual certificate round finds more than
+//!    `multiscale_trigger · N` robots with a better goal (long-range
+//!    transport: rotations, independent clusters), initial column duals
+//!    `v = -p` from the ε-scaling auction over all goals ([`auction`],
+//!    Bertsekas 1988, coarse to fine), or optionally from a coarse level of
+//!    the same problem on `N / r` random starts and goals, its duals
+//!    prolonged by the c-transform ([`multiscale`]); otherwise `v = 0`;
 //! 1. candidate pairs = the `k` goals of each robot of smallest reduced cost
 //!    `c_ij - v_j` (its nearest goals when `v = 0`), the robots of smallest
 //!    `c_ij - u_i` of each goal, and a greedy matching of each robot to its
@@ -32,6 +36,7 @@
 //! relative to the cost ([`dual_certificate::GAP_RELATIVE_EPS`] = 1e-9), see
 //! [`dual_certificate::CertificateRound::certified`].
 
+pub mod auction;
 pub mod dual_certificate;
 pub mod gaussian_transport_map;
 pub mod jonker_volgenant;
@@ -84,6 +89,13 @@ pub struct AssignmentConfig {
     /// restarts from coarse-level duals. 0: always start from the coarse
     /// level.
     pub multiscale_trigger: f64,
+    /// Initial column duals of large square problems from the ε-scaling
+    /// auction over all goals ([`auction`]) instead of a coarse level
+    /// (same size and trigger rules as the coarse level:
+    /// `multiscale_min_robots`, `multiscale_trigger`).
+    pub auction: bool,
+    /// Tuning of that auction.
+    pub auction_config: auction::AuctionConfig,
 }
 
 impl Default for AssignmentConfig {
@@ -101,6 +113,8 @@ impl Default for AssignmentConfig {
             multiscale_ratio: 0,
             multiscale_min_robots: 1500,
             multiscale_trigger: 0.1,
+            auction: true,
+            auction_config: auction::AuctionConfig::default(),
         }
     }
 }
@@ -142,6 +156,9 @@ pub struct Certificate {
     /// Coarse levels solved for the initial duals ([`multiscale`]; 0: the
     /// solve started from zero duals).
     pub coarse_levels: usize,
+    /// Bids of the auction behind the initial duals ([`auction`]; 0: no
+    /// auction).
+    pub auction_bids: usize,
 }
 
 /// An optimal assignment.
@@ -304,6 +321,36 @@ fn solve_aligned(
     Ok(Some(a))
 }
 
+/// Warm-start column duals of a square problem: from the auction
+/// ([`auction`]) or a coarse level ([`coarse_goal_duals`]).
+fn initial_goal_duals(
+    starts: &[[f64; 3]],
+    goals: &[[f64; 3]],
+    config: &AssignmentConfig,
+) -> Result<WarmDuals, AssignmentError> {
+    if config.auction {
+        let a = auction::auction_prices(starts, goals, &config.auction_config);
+        return Ok(WarmDuals {
+            v: a.prices.iter().map(|&p| -p).collect(),
+            coarse_levels: a.coarse_levels,
+            auction_bids: a.bids,
+        });
+    }
+    let (v, coarse_levels) = coarse_goal_duals(starts, goals, config)?;
+    Ok(WarmDuals {
+        v,
+        coarse_levels,
+        auction_bids: 0,
+    })
+}
+
+/// Initial column duals and where they came from.
+struct WarmDuals {
+    v: Vec<f64>,
+    coarse_levels: usize,
+    auction_bids: usize,
+}
+
 /// Seeds of the coarse-level subsets (any fixed values).
 const COARSE_SEED_STARTS: u64 = 0x5EED_0001;
 const COARSE_SEED_GOALS: u64 = 0x5EED_0002;
@@ -392,6 +439,7 @@ fn solve_checked(
             searches: 0,
             scanned_columns: 0,
             coarse_levels: 0,
+            auction_bids: 0,
         };
         let a = Assignment {
             goal_of: Vec::new(),
@@ -428,6 +476,7 @@ fn solve_checked(
                 searches: 0,
                 scanned_columns: 0,
                 coarse_levels: 0,
+                auction_bids: 0,
             },
         };
         return Ok((a, dense.v));
@@ -438,14 +487,18 @@ fn solve_checked(
     // round of the zero-dual solve finds too many robots with better goals
     // (a robot's optimal goal is not among its nearest: long-range
     // transport).
-    let multiscale = m == n
-        && config.multiscale_ratio >= 2
-        && n >= config
-            .multiscale_min_robots
-            .max(2 * config.multiscale_ratio);
-    let mut probe = multiscale && config.multiscale_trigger > 0.0;
-    let mut initial = if multiscale && !probe {
-        Some(coarse_goal_duals(starts, goals, config)?)
+    let warm = m == n
+        && if config.auction {
+            n >= config.multiscale_min_robots
+        } else {
+            config.multiscale_ratio >= 2
+                && n >= config
+                    .multiscale_min_robots
+                    .max(2 * config.multiscale_ratio)
+        };
+    let mut probe = warm && config.multiscale_trigger > 0.0;
+    let mut initial = if warm && !probe {
+        Some(initial_goal_duals(starts, goals, config)?)
     } else {
         None
     };
@@ -453,7 +506,7 @@ fn solve_checked(
         if let Some(done) = solve_sparse(starts, goals, config, tree, initial.take(), probe)? {
             return Ok(done);
         }
-        initial = Some(coarse_goal_duals(starts, goals, config)?);
+        initial = Some(initial_goal_duals(starts, goals, config)?);
         probe = false;
         tree = KdTree::new(goals);
     }
@@ -468,13 +521,13 @@ fn solve_sparse(
     goals: &[[f64; 3]],
     config: &AssignmentConfig,
     tree: KdTree,
-    initial: Option<(Vec<f64>, usize)>,
+    initial: Option<WarmDuals>,
     probe: bool,
 ) -> Result<Option<(Assignment, Vec<f64>)>, AssignmentError> {
     let (n, m) = (starts.len(), goals.len());
-    let (initial_v, coarse_levels) = match initial {
-        Some((v, levels)) => (Some(v), levels),
-        None => (None, 0),
+    let (initial_v, coarse_levels, auction_bids) = match initial {
+        Some(w) => (Some(w.v), w.coarse_levels, w.auction_bids),
+        None => (None, 0, 0),
     };
     let mut solve = SparseSolve::new(
         starts,
@@ -484,6 +537,7 @@ fn solve_sparse(
         initial_v.as_deref(),
         coarse_levels,
     );
+    solve.auction_bids = auction_bids;
     let row_dual = solve.add_nearest_candidates();
     // Reverse candidates when goals are not much more numerous than robots.
     if config.k_reverse > 0 && m <= 4 * n {
@@ -530,6 +584,8 @@ struct SparseSolve<'a> {
     pairs_added: usize,
     /// Coarse levels behind the initial duals.
     coarse_levels: usize,
+    /// Auction bids behind the initial duals.
+    auction_bids: usize,
 }
 
 impl<'a> SparseSolve<'a> {
@@ -571,6 +627,7 @@ impl<'a> SparseSolve<'a> {
             rounds: 0,
             pairs_added: 0,
             coarse_levels,
+            auction_bids: 0,
         }
     }
 
@@ -723,6 +780,7 @@ impl<'a> SparseSolve<'a> {
                 searches: self.sap.searches,
                 scanned_columns: self.sap.scans,
                 coarse_levels: self.coarse_levels,
+                auction_bids: self.auction_bids,
             },
         };
         (a, self.sap.v)

@@ -253,6 +253,7 @@ fn multiscale_small() -> AssignmentConfig {
         multiscale_ratio: 4,
         multiscale_min_robots: 40,
         multiscale_trigger: 0.0,
+        auction: false,
         ..AssignmentConfig::default()
     }
 }
@@ -337,15 +338,29 @@ fn formation_changes_with_a_known_optimum_are_solved_exactly() {
             multiscale_ratio: 8,
             multiscale_min_robots: 1500,
             multiscale_trigger: 0.0,
+            auction: false,
             ..AssignmentConfig::default()
         };
-        for config in [AssignmentConfig::default(), coarse_to_fine] {
+        // Without alignment, from the auction's prices (one coarse level).
+        let auction = AssignmentConfig {
+            align_square: false,
+            multiscale_min_robots: 1500,
+            multiscale_trigger: 0.0,
+            auction_config: auction::AuctionConfig {
+                coarse_min_robots: 2000,
+                ..auction::AuctionConfig::default()
+            },
+            ..AssignmentConfig::default()
+        };
+        for config in [AssignmentConfig::default(), coarse_to_fine, auction] {
             let sol = solve_assignment(&s, &g, &config).expect("valid");
             assert_valid(&sol, &s, &g);
             assert!(sol.certificate.certified, "{:?}", sol.certificate);
             if config.align_square {
                 // Aligned, the goals are the starts: nothing to add.
                 assert_eq!(sol.certificate.pairs_added, 0, "{:?}", sol.certificate);
+            } else if config.auction {
+                assert!(sol.certificate.auction_bids >= n, "{:?}", sol.certificate);
             } else {
                 assert!(sol.certificate.coarse_levels >= 1, "{:?}", sol.certificate);
             }
@@ -395,14 +410,34 @@ fn coarse_to_fine_matches_lsap_on_every_family() {
                 align_square: true,
                 ..multiscale_small()
             };
-            for config in [multiscale_small(), aligned, both] {
+            // The ε-scaling auction's warm start, through one coarse
+            // auction level from N = 200.
+            let auction = AssignmentConfig {
+                dense_max_pairs: 0,
+                align_square: kind == 3,
+                multiscale_min_robots: 40,
+                multiscale_trigger: 0.0,
+                auction_config: auction::AuctionConfig {
+                    coarse_min_robots: 200,
+                    coarse_ratio: 4,
+                    ..auction::AuctionConfig::default()
+                },
+                ..AssignmentConfig::default()
+            };
+            for config in [multiscale_small(), aligned, both, auction] {
                 let a = solve_assignment(&s, &g, &config).expect("valid");
                 assert_valid(&a, &s, &g);
                 assert!(a.certificate.certified, "{:?}", a.certificate);
-                assert_eq!(
-                    a.certificate.coarse_levels >= 1,
-                    config.multiscale_ratio >= 2
-                );
+                if config.auction && n >= config.multiscale_min_robots {
+                    assert!(a.certificate.auction_bids >= n, "{:?}", a.certificate);
+                    assert_eq!(a.certificate.coarse_levels >= 1, n >= 200);
+                } else {
+                    assert_eq!(a.certificate.auction_bids, 0);
+                    assert_eq!(
+                        a.certificate.coarse_levels >= 1,
+                        config.multiscale_ratio >= 2
+                    );
+                }
                 assert!(
                     close(a.cost, l),
                     "clustered {clustered} kind {kind} {config:?}: ours {} lsap {l}",
@@ -441,6 +476,7 @@ fn coarse_to_fine_collinear_matches_sorted_order() {
     let config = AssignmentConfig {
         multiscale_ratio: 8,
         multiscale_trigger: 0.0,
+        auction: false,
         ..AssignmentConfig::default()
     };
     let a = solve_assignment(&s, &g, &config).expect("valid");
@@ -500,6 +536,7 @@ fn long_range_transport_switches_to_coarse_duals() {
         multiscale_ratio: 4,
         multiscale_min_robots: 1500,
         multiscale_trigger: 0.02,
+        auction: false,
         ..AssignmentConfig::default()
     };
     let n = 2000;
