@@ -143,6 +143,7 @@ impl GroundOnboard {
                 p_ref: None,
                 mode: act.mode.to_string(),
                 commands_dropped: 0,
+                plans_missed: 0,
             },
             state: Some(state),
             neighbour: None,

@@ -882,6 +882,7 @@ impl Onboard {
             p_ref: setpoint.and_then(|s| s.p_m()).map(Into::into),
             mode: self.mode_str().to_string(),
             commands_dropped: self.queue.dropped(),
+            plans_missed: self.plans_missed,
         };
         let state = est.map(|e| AgentState {
             schema: SCHEMA_VERSION,

@@ -167,6 +167,17 @@ pub fn agent_table(r: &PlantReport) -> String {
             a.final_mode
         ));
     }
+    let missed: Vec<(u32, u64)> = r
+        .agents
+        .iter()
+        .filter(|a| a.plans_missed > 0)
+        .map(|a| (a.id, a.plans_missed))
+        .collect();
+    if !missed.is_empty() {
+        out.push_str(&format!(
+            "!!! plans refused for missing their deadline (agent id, count): {missed:?}\n"
+        ));
+    }
     if !r.lost_agents.is_empty() {
         out.push_str(&format!(
             "!!! RUN FAILED: {} robot(s) LOST (left, stopped answering or died without the scenario asking): {:?}\n",

@@ -63,6 +63,10 @@ pub struct Telemetry {
     /// before them. Sent only once non-zero.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub commands_dropped: u64,
+    /// Plans refused so far for missing their deadline (the planner worker
+    /// had not finished when the plan was due). Sent only once non-zero.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub plans_missed: u64,
 }
 
 fn is_zero(n: &u64) -> bool {

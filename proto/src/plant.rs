@@ -120,6 +120,10 @@ pub struct AgentReport {
     /// `commands_dropped`).
     #[serde(default)]
     pub commands_dropped: u64,
+    /// Plans the agent refused for missing their deadline (its last
+    /// telemetry's `plans_missed`).
+    #[serde(default)]
+    pub plans_missed: u64,
 }
 
 /// Reply to a [`PlantRequest`].

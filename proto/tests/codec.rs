@@ -56,6 +56,7 @@ fn actuators() -> AgentToPlant {
             p_ref: Some([1.0, 2.0, 0.5]),
             mode: "track".into(),
             commands_dropped: 2,
+            plans_missed: 0,
         },
         last_tick_compute_us: Some(41.5),
     })
@@ -183,6 +184,7 @@ fn report() -> PlantReport {
             crashes: 0,
             score: None,
             commands_dropped: 0,
+            plans_missed: 0,
         }],
         malformed: 0,
         rejected: [("malformed".to_string(), 3)].into_iter().collect(),
@@ -233,6 +235,7 @@ fn wheels() -> AgentToPlant {
             p_ref: None,
             mode: "collect".into(),
             commands_dropped: 0,
+            plans_missed: 0,
         },
         last_tick_compute_us: None,
     })

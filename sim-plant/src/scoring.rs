@@ -23,6 +23,8 @@ pub struct AgentScore {
     pub final_mode: String,
     /// The agent's count of dropped queued commands (its telemetry).
     pub commands_dropped: u64,
+    /// The agent's count of plans that missed their deadline (its telemetry).
+    pub plans_missed: u64,
 }
 
 impl AgentScore {
@@ -103,6 +105,12 @@ impl Scorer {
         a.commands_dropped = a.commands_dropped.max(n);
     }
 
+    /// The agent reported `n` plans that missed their deadline so far.
+    pub fn plans_missed(&mut self, id: u32, n: u64) {
+        let a = self.agents.entry(id).or_default();
+        a.plans_missed = a.plans_missed.max(n);
+    }
+
     /// RMS over all agents and ticks.
     pub fn est_rmse(&self) -> f64 {
         let (s, n) = self
@@ -171,5 +179,21 @@ mod tests {
         let mut none = Scorer::default();
         none.record(3, &z, None, Some(&Vector3::x()), None, "hover");
         assert!(none.track_rmse().is_nan() && none.reported_track_rmse().is_nan());
+    }
+
+    #[test]
+    fn the_agents_counters_are_their_latest_totals() {
+        // telemetry carries running totals; a late or reordered answer with
+        // a smaller one does not lower them
+        let mut s = Scorer::default();
+        s.plans_missed(4, 1);
+        s.plans_missed(4, 2);
+        s.plans_missed(4, 1);
+        s.commands_dropped(4, 3);
+        assert_eq!(
+            (s.agents[&4].plans_missed, s.agents[&4].commands_dropped),
+            (2, 3)
+        );
+        assert_eq!(s.agents[&4].ticks, 0, "counters are not ticks");
     }
 }

@@ -76,6 +76,7 @@ fn run(sc: &Scenario, seconds: f64) -> Run {
                 p_ref: Some([0.0, 0.0, 1.0]),
                 mode: "track".into(),
                 commands_dropped: 0,
+                plans_missed: 0,
             };
             answers.push((f.id, command(kinds[&f.id], t), telemetry));
             frames.push(f);

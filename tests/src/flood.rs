@@ -201,6 +201,7 @@ fn telemetry() -> Telemetry {
         p_ref: None,
         mode: "hover".into(),
         commands_dropped: 0,
+        plans_missed: 0,
     }
 }
 

@@ -664,6 +664,7 @@ impl Plant {
             );
             if let (true, Some(a)) = (o.scores_reference, tel) {
                 self.scorer.commands_dropped(id, a.commands_dropped);
+                self.scorer.plans_missed(id, a.plans_missed);
             }
             if write_row {
                 rows.push(TelemetryRow {
@@ -734,6 +735,7 @@ impl Plant {
                 crashes: c.crashes.get(id).copied().unwrap_or(0),
                 score: ground.score_of(*id),
                 commands_dropped: s.commands_dropped,
+                plans_missed: s.plans_missed,
             })
             .collect();
         PlantReport {

@@ -40,6 +40,7 @@ fn telemetry(p_est: [f64; 3], p_ref: Option<[f64; 3]>, mode: &str) -> Telemetry 
         p_ref,
         mode: mode.into(),
         commands_dropped: 0,
+        plans_missed: 0,
     }
 }
 
