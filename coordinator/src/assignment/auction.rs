@@ -66,8 +66,10 @@ pub struct AuctionConfig {
     /// Starting `ε` of a fine level after a coarse one, as a multiple of
     /// the squared mean point spacing `D² N^{-2/3}`.
     pub warm_start_fraction: f64,
-    /// Prune the bid queries with linear lower models of the prices
-    /// ([`KdTree::fit_linear_bounds`], refitted at every phase).
+    /// Refit the linear lower models of the prices that prune the bid
+    /// queries ([`KdTree::fit_linear_bounds`]) at every phase (otherwise
+    /// they are those of the initial prices, still valid since prices
+    /// only rise).
     pub linear_bounds: bool,
 }
 
@@ -80,7 +82,7 @@ impl Default for AuctionConfig {
             coarse_min_robots: 4000,
             coarse_ratio: 8,
             warm_start_fraction: 1.0,
-            linear_bounds: true,
+            linear_bounds: false,
         }
     }
 }
@@ -289,6 +291,13 @@ mod tests {
             let b = auction_prices(&s, &g, &through_coarse);
             assert!(b.complete && b.coarse_levels >= 1, "{b:?}");
             check_epsilon_cs(&s, &g, &b);
+            let linear = AuctionConfig {
+                linear_bounds: true,
+                ..through_coarse
+            };
+            let l = auction_prices(&s, &g, &linear);
+            assert!(l.complete, "{l:?}");
+            check_epsilon_cs(&s, &g, &l);
             let a = auction_prices(&s, &g, &AuctionConfig::default());
             assert!(a.complete && a.phases > 1 && a.coarse_levels == 0);
             check_epsilon_cs(&s, &g, &a);

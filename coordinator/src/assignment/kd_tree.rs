@@ -180,12 +180,12 @@ impl KdTree {
     }
 
     /// Sets the per-point weights `w_j >= 0` used by the weighted queries and
-    /// refreshes the subtree minima, O(n).
+    /// refreshes the subtree minima, O(n), and the linear lower models of
+    /// [`KdTree::fit_linear_bounds`], O(n log n).
     pub fn set_weights(&mut self, weights: &[f64]) {
         debug_assert_eq!(weights.len(), self.points.len());
         self.weights.clear();
         self.weights.extend_from_slice(weights);
-        self.linear_bounds.clear();
         // Children have larger ids than their parent: sweep backwards.
         for id in (0..self.nodes.len()).rev() {
             let node = &self.nodes[id];
@@ -200,6 +200,7 @@ impl KdTree {
             };
             self.node_min_weight[id] = m;
         }
+        self.fit_linear_bounds();
     }
 
     /// Changes the weight of point `j` (after [`KdTree::set_weights`]),
@@ -335,10 +336,8 @@ impl KdTree {
             return;
         }
         let (l, r) = (node.left, node.right);
-        let bl = box_dist2(q, &self.nodes[l as usize].lo, &self.nodes[l as usize].hi)
-            + self.node_min_weight[l as usize];
-        let br = box_dist2(q, &self.nodes[r as usize].lo, &self.nodes[r as usize].hi)
-            + self.node_min_weight[r as usize];
+        let bl = self.node_bound(l, q);
+        let br = self.node_bound(r, q);
         let order = if bl <= br {
             [(l, bl), (r, br)]
         } else {
@@ -512,10 +511,8 @@ impl KdTree {
             return;
         }
         let (l, r) = (node.left, node.right);
-        let bl = box_dist2(q, &self.nodes[l as usize].lo, &self.nodes[l as usize].hi)
-            + self.node_min_weight[l as usize];
-        let br = box_dist2(q, &self.nodes[r as usize].lo, &self.nodes[r as usize].hi)
-            + self.node_min_weight[r as usize];
+        let bl = self.node_bound(l, q);
+        let br = self.node_bound(r, q);
         let order = if bl <= br {
             [(l, bl), (r, br)]
         } else {
@@ -544,8 +541,7 @@ impl KdTree {
 
     fn weighted_below_rec(&self, id: u32, q: &[f64; 3], threshold: f64, out: &mut Vec<(u32, f64)>) {
         let node = &self.nodes[id as usize];
-        let bound = box_dist2(q, &node.lo, &node.hi) + self.node_min_weight[id as usize];
-        if bound >= threshold {
+        if self.node_bound(id, q) >= threshold {
             return;
         }
         if node.left == NO_CHILD {
