@@ -669,6 +669,8 @@ pub struct Experiment {
 pub fn experiment(tag: &str) -> Result<Experiment> {
     let scenario = scenario_variant("formation-shapes", &[("duration_s = 58.0", DURATION)], tag)
         .context("scenario variant")?;
+    // the binaries first, so that no build is timed as a run
+    crate::build();
     let t0 = Instant::now();
     let base = swarm_up(&scenario, &format!("{tag}-base"), &[]).context("unflooded run")?;
     let base_wall_s = t0.elapsed().as_secs_f64();
