@@ -496,10 +496,9 @@ pub async fn dispatch(
             at_t: Some(t0_s),
             command: CommandKind::FollowTrajectory { trajectory: traj },
         };
-        session
-            .put(keys.agent_command(*id), encode(&cmd)?)
+        swarm_net::put_command(session, &keys.agent_command(*id), encode(&cmd)?)
             .await
-            .map_err(|e| anyhow!("sending agent {id} its trajectory: {e}"))?;
+            .with_context(|| format!("sending agent {id} its trajectory"))?;
     }
     Ok(plan)
 }

@@ -2,7 +2,7 @@
 //! formation command to every agent of a running swarm on the broadcast
 //! command key (`swarm/{ns}/agents/command`).
 
-use anyhow::{anyhow, bail, Context, Result};
+use anyhow::{bail, Context, Result};
 use swarm_net::NetArgs;
 use swarm_proto::operator::{AgentCommand, CommandKind, FormationShape};
 use swarm_proto::{encode, SCHEMA_VERSION};
@@ -84,10 +84,7 @@ pub fn command_of(a: &FormationArgs) -> Result<CommandKind> {
 /// after the router has had time to forward the sample.
 pub async fn publish_once(net: &NetArgs, who: &str, key: &str, bytes: Vec<u8>) -> Result<()> {
     let session = net.open(who).await?;
-    session
-        .put(key, bytes)
-        .await
-        .map_err(|e| anyhow!("publishing on {key}: {e}"))?;
+    swarm_net::put_command(&session, key, bytes).await?;
     // let the router forward it before the session closes
     tokio::time::sleep(std::time::Duration::from_millis(200)).await;
     let _ = session.close().await;

@@ -614,11 +614,9 @@ impl Run {
             ProcStep::Incident(inc) => {
                 let key = self.link.keys.incident();
                 let bytes = swarm_proto::encode(&inc)?;
-                self.link
-                    .session
-                    .put(&key, bytes)
+                swarm_net::put_command(&self.link.session, &key, bytes)
                     .await
-                    .map_err(|e| anyhow!("publishing the incident on {key}: {e}"))?;
+                    .context("publishing the incident")?;
                 eprintln!(
                     "  t = {at:.2} s: incident at {:?} published (building {:?}–{:?})",
                     inc.p_m, inc.building_min_m, inc.building_max_m

@@ -76,10 +76,7 @@ pub async fn send(net: &NetArgs, a: &StopArgs, command: CommandKind) -> Result<S
         Some(t) => Some(wait_for_clock(&session, &keys.plant_clock(), t, a.wait_timeout).await?),
         None => None,
     };
-    session
-        .put(&key, bytes)
-        .await
-        .map_err(|e| anyhow!("publishing on {key}: {e}"))?;
+    swarm_net::put_command(&session, &key, bytes).await?;
     // let the router forward it before the session closes
     tokio::time::sleep(Duration::from_millis(200)).await;
     let _ = session.close().await;

@@ -148,6 +148,21 @@ fn json_list(items: &[String]) -> String {
     format!("[{}]", quoted.join(","))
 }
 
+/// Publish a command (an operator's, the launcher's mission incident, the
+/// coordinator's assignment): it must reach every subscriber, so the put
+/// blocks on a full queue instead of being dropped (`CongestionControl::Drop`,
+/// the default for a put, lets a router discard it for a subscriber whose
+/// link is momentarily busy with sensor traffic: one robot of twelve then
+/// never hears a broadcast `land`), at the priority above the data.
+pub async fn put_command(session: &Session, key: &str, bytes: Vec<u8>) -> Result<()> {
+    session
+        .put(key, bytes)
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .priority(zenoh::qos::Priority::InteractiveHigh)
+        .await
+        .map_err(|e| anyhow::anyhow!("publishing on {key}: {e}"))
+}
+
 /// Logs to stderr through tracing, `RUST_LOG` respected (default `info`).
 pub fn init_logging() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
