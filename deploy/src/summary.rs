@@ -96,7 +96,22 @@ fn is_zero(n: &usize) -> bool {
 }
 
 impl Summary {
-    pub fn from_report(scenario: &str, r: &PlantReport, wall_time_s: f64, run_dir: &str) -> Self {
+    /// The summary of the plant's report `r`. `wall_time_s` is the
+    /// plant's own figure, first simulated tick to last (CONTRACT: start-up
+    /// and shutdown excluded); `launcher_wall_s` (the launcher's span from
+    /// spawning to the plant's end, which includes the agents' start-up) is
+    /// used only when the report has none.
+    pub fn from_report(
+        scenario: &str,
+        r: &PlantReport,
+        launcher_wall_s: f64,
+        run_dir: &str,
+    ) -> Self {
+        let wall_time_s = if r.wall_time_s.is_finite() && r.wall_time_s > 0.0 {
+            r.wall_time_s
+        } else {
+            launcher_wall_s
+        };
         Self {
             scenario: scenario.to_string(),
             agents: r.agents.len(),
@@ -215,5 +230,40 @@ mod tests {
         assert_eq!(r.by_process.len(), 2);
         assert_eq!(r.by_process["agent-3"]["geofence"], 3);
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn the_wall_time_is_the_plants_first_tick_to_last() {
+        let mut r = PlantReport {
+            schema: swarm_proto::SCHEMA_VERSION,
+            sim_time_s: 5.0,
+            wall_time_s: 5.0009,
+            ticks: 1000,
+            missed_ticks: 0,
+            collisions: 0,
+            min_separation_m: None,
+            est_rmse_m: None,
+            track_rmse_m: None,
+            track_rmse_reported_m: None,
+            agents: Vec::new(),
+            malformed: 0,
+            rejected: Default::default(),
+            clamped_commands: 0,
+            finished: true,
+            latency_us: None,
+            score: None,
+            tick_compute_us: None,
+            lost_agents: Vec::new(),
+        };
+        // the launcher's span includes the agents' start-up (130 ms here)
+        let s = Summary::from_report("hover", &r, 5.130, "d");
+        assert_eq!(s.wall_time_s, 5.0009);
+        assert_eq!(s.realtime_factor, 5.0 / 5.0009);
+        // a report without the figure falls back to the launcher's
+        r.wall_time_s = 0.0;
+        assert_eq!(
+            Summary::from_report("hover", &r, 5.130, "d").wall_time_s,
+            5.130
+        );
     }
 }

@@ -222,13 +222,12 @@ fn each_crate_links_only_the_domains_it_uses() {
             "{lib}: {linked:?}"
         );
     }
+    // the plant links swarm-multirotor for its planner only: it derives the
+    // commanded path of a `fly_waypoints` step itself, to score tracking
+    // against it (sim-plant/src/commanded.rs; docs/ARCHITECTURE.md)
     let plant = linked_workspace_crates("swarm-plant");
-    for absent in [
-        "swarm-agent",
-        "swarm-multirotor",
-        "swarm-formation",
-        "swarm-ground",
-    ] {
+    assert!(plant.contains(&"swarm-multirotor".to_string()), "{plant:?}");
+    for absent in ["swarm-agent", "swarm-formation", "swarm-ground"] {
         assert!(
             !plant.iter().any(|c| c == absent),
             "swarm-plant links {absent}: {plant:?}"
