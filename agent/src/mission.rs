@@ -330,6 +330,18 @@ mod tests {
         }
     }
 
+    /// A roll pass through (2, 0, 1) m at 2 m/s, rolled to 1.2 rad.
+    fn roll_pass_through_2m() -> RollPass {
+        RollPass {
+            through_m: [2.0, 0.0, 1.0],
+            speed_m_s: 2.0,
+            roll_rad: 1.2,
+            rise_s: 0.15,
+            hold_s: 0.05,
+            approach_s: 2.0,
+        }
+    }
+
     fn no_formation(_: &CommandKind) -> Result<(), String> {
         panic!("not a formation command")
     }
@@ -369,14 +381,7 @@ mod tests {
         let track = ctx(Mode::Track, &current);
         let b = now(build(CommandKind::Hover, &track, no_formation).unwrap());
         assert_eq!((b.reference, b.mode), (current.clone(), Mode::Hover));
-        let pass = RollPass {
-            through_m: [2.0, 0.0, 1.0],
-            speed_m_s: 2.0,
-            roll_rad: 1.2,
-            rise_s: 0.15,
-            hold_s: 0.05,
-            approach_s: 2.0,
-        };
+        let pass = roll_pass_through_2m();
         let e = build(CommandKind::RollPass(pass), &track, no_formation).unwrap_err();
         assert_eq!(e, NotBuilt::RollPassNeedsHover(Mode::Track));
     }
@@ -422,14 +427,7 @@ mod tests {
         assert_eq!(built.mode, Mode::Track);
         // a roll pass from hover starts at the latency too
         let hold = Reference::Hold(FlatOutputs::hold(Vector3::new(0.0, 0.0, 1.0), 0.0));
-        let pass = RollPass {
-            through_m: [2.0, 0.0, 1.0],
-            speed_m_s: 2.0,
-            roll_rad: 1.2,
-            rise_s: 0.15,
-            hold_s: 0.05,
-            approach_s: 2.0,
-        };
+        let pass = roll_pass_through_2m();
         let Step::Plan(job) = build(
             CommandKind::RollPass(pass),
             &ctx(Mode::Hover, &hold),

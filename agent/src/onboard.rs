@@ -637,7 +637,6 @@ impl Onboard {
         self.pending_plan = Some(PendingPlan { id, due_s, name });
         self.plan_outbox.push(PlanTicket {
             id,
-            due_s,
             job,
             params: self.params.clone(),
         });

@@ -34,8 +34,7 @@ use swarm_core::vehicle::MultirotorParams;
 pub struct PlanTicket {
     /// Increasing per agent.
     pub id: u64,
-    /// Simulated time at which the plan starts and must be ready, s.
-    pub due_s: f64,
+    /// The plan; it starts, and must be ready, at its `t0_s()`.
     pub job: PlanJob,
     /// The vehicle model the plan is made for (the agent's own).
     pub params: MultirotorParams,
@@ -287,7 +286,6 @@ mod tests {
             .collect();
         PlanTicket {
             id,
-            due_s: 1.0,
             job: PlanJob::Waypoints {
                 start: FlatOutputs::hold(Vector3::new(1.5, 0.0, 1.0), 0.0),
                 t0_s: 1.0,
