@@ -335,14 +335,7 @@ impl KdTree {
             }
             return;
         }
-        let (l, r) = (node.left, node.right);
-        let bl = self.node_bound(l, q);
-        let br = self.node_bound(r, q);
-        let order = if bl <= br {
-            [(l, bl), (r, br)]
-        } else {
-            [(r, br), (l, bl)]
-        };
+        let order = self.children_nearer_first(node.left, node.right, q);
         for (child, b) in order {
             if b < best.1 {
                 self.weighted_nearest_rec(child, q, best);
@@ -405,6 +398,19 @@ impl KdTree {
 
     /// Lower bound of `|q - p_j|² + w_j` over the subtree of `id`: the
     /// larger of `dist²(q, box) + min w` and the linear bound of
+    /// The two children `l`, `r` of a node with their lower bounds
+    /// ([`Self::node_bound`]), the smaller bound first: the order the
+    /// weighted searches descend in.
+    #[inline]
+    fn children_nearer_first(&self, l: u32, r: u32, q: &[f64; 3]) -> [(u32, f64); 2] {
+        let (bl, br) = (self.node_bound(l, q), self.node_bound(r, q));
+        if bl <= br {
+            [(l, bl), (r, br)]
+        } else {
+            [(r, br), (l, bl)]
+        }
+    }
+
     /// [`KdTree::fit_linear_bounds`] when fitted.
     #[inline]
     fn node_bound(&self, id: u32, q: &[f64; 3]) -> f64 {
@@ -450,14 +456,7 @@ impl KdTree {
             }
             return;
         }
-        let (l, r) = (node.left, node.right);
-        let bl = self.node_bound(l, q);
-        let br = self.node_bound(r, q);
-        let order = if bl <= br {
-            [(l, bl), (r, br)]
-        } else {
-            [(r, br), (l, bl)]
-        };
+        let order = self.children_nearer_first(node.left, node.right, q);
         for (child, b) in order {
             if b < best[1].1 {
                 self.weighted_two_rec(child, q, best);
@@ -510,14 +509,7 @@ impl KdTree {
             }
             return;
         }
-        let (l, r) = (node.left, node.right);
-        let bl = self.node_bound(l, q);
-        let br = self.node_bound(r, q);
-        let order = if bl <= br {
-            [(l, bl), (r, br)]
-        } else {
-            [(r, br), (l, bl)]
-        };
+        let order = self.children_nearer_first(node.left, node.right, q);
         for (child, b) in order {
             let bound = if heap.len() < k {
                 threshold
