@@ -324,7 +324,7 @@ async fn bare_ping_pong(net: &NetArgs, count: usize, logs: &Path) -> Result<Ping
         .replace("0.0.0.0", "127.0.0.1");
     let me = std::env::current_exe().context("locating the swarm executable")?;
     let router = net.open("bench-router").await?;
-    let base = NetArgs::child_args(&net.ns, &endpoint);
+    let base = net.child_args(&endpoint);
     let args = |role: &str| -> Vec<String> {
         let mut a = vec!["bench-ping-pong".to_string(), "--role".into(), role.into()];
         a.extend(["--count".into(), count.to_string()]);

@@ -104,6 +104,9 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
         &scenario_copy,
         toml::to_string_pretty(&scenario).context("serialising the scenario")?,
     )?;
+    if let Some(dir) = &opts.net.secure {
+        check_keys(dir, &opts, &scenario)?;
+    }
     let steps = Steps::of(&scenario);
     if !steps.capt.is_empty() && opts.no_coordinator {
         bail!(
@@ -121,7 +124,7 @@ pub async fn run(opts: RunOptions) -> Result<RunResult> {
         plant: plant_bin,
         agent: agent_bin,
         coordinator: coord_bin,
-        net_args: NetArgs::child_args(&opts.net.ns, &child_endpoint),
+        net_args: opts.net.child_args(&child_endpoint),
         scenario: scenario_copy.display().to_string(),
         agent_args: opts.agent_args.clone(),
     };
@@ -154,6 +157,29 @@ fn load_scenario(opts: &RunOptions) -> Result<Scenario> {
         scenario.truncate_vehicles(n);
     }
     Ok(scenario)
+}
+
+/// Before anything starts: every identity the run needs has its files in
+/// the key directory (a missing one would otherwise be one child failing to
+/// connect among many).
+fn check_keys(dir: &Path, opts: &RunOptions, scenario: &Scenario) -> Result<()> {
+    use swarm_net::secure::{self, IdentityFiles};
+    let mut names = vec![secure::PLANT.to_string()];
+    // The launcher hosts the router unless it connects elsewhere (Link::open).
+    let hosts_router = opts.net.connect.is_empty() || !opts.net.listen.is_empty();
+    names.push(match (&opts.net.identity, hosts_router) {
+        (Some(n), _) => n.clone(),
+        (None, true) => secure::ROUTER.to_string(),
+        (None, false) => secure::OPERATOR.to_string(),
+    });
+    if !opts.no_coordinator {
+        names.push(secure::COORDINATOR.to_string());
+    }
+    names.extend(scenario.vehicles.iter().map(|v| secure::agent_identity(v.id)));
+    for n in &names {
+        IdentityFiles::of(dir, n).with_context(|| format!("identity {n}"))?;
+    }
+    Ok(())
 }
 
 /// The mission steps the launcher runs itself, each list latest first (so
@@ -266,7 +292,7 @@ impl Link {
         let keys = net.keys()?;
         let host_router = !net.listen.is_empty() || net.connect.is_empty();
         if host_router && net.listen.is_empty() {
-            net.listen.push(DEFAULT_LISTEN.to_string());
+            net.listen.push(net.default_endpoint().to_string());
         }
         let child_endpoint = if host_router {
             connect_endpoint_for(&net.listen[0])

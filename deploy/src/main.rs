@@ -162,7 +162,7 @@ enum QueryCmd {
 /// Operator commands talk to a running swarm: `swarm up`'s router by default.
 fn operator_net(mut net: NetArgs) -> NetArgs {
     if net.connect.is_empty() && net.listen.is_empty() {
-        net.connect.push(launcher::DEFAULT_LISTEN.to_string());
+        net.connect.push(net.default_endpoint().to_string());
     }
     net
 }

@@ -128,6 +128,11 @@ impl Keys {
         format!("swarm/{}/agent/{id}/sensors", self.ns)
     }
 
+    /// Every agent's sensor frames (the plant's publications, for access control).
+    pub fn agent_sensors_all(&self) -> String {
+        format!("swarm/{}/agent/*/sensors", self.ns)
+    }
+
     /// `swarm/{ns}/agent/{id}/actuators` — agent → plant join and commands.
     pub fn agent_actuators(&self, id: AgentId) -> String {
         format!("swarm/{}/agent/{id}/actuators", self.ns)
@@ -141,6 +146,11 @@ impl Keys {
     /// `swarm/{ns}/agent/{id}/command` — operator → one agent.
     pub fn agent_command(&self, id: AgentId) -> String {
         format!("swarm/{}/agent/{id}/command", self.ns)
+    }
+
+    /// Every agent's own command key (access control: who may command one robot).
+    pub fn agent_command_all(&self) -> String {
+        format!("swarm/{}/agent/*/command", self.ns)
     }
 
     /// `swarm/{ns}/agents/command` — operator → every agent.
@@ -196,6 +206,21 @@ impl Keys {
     /// `swarm/{ns}/coordinator/health` — health queryable.
     pub fn coordinator_health(&self) -> String {
         format!("swarm/{}/coordinator/health", self.ns)
+    }
+
+    /// Every coordinator queryable (`capt`, `health`, ...).
+    pub fn coordinator_all(&self) -> String {
+        format!("swarm/{}/coordinator/*", self.ns)
+    }
+
+    /// Every liveliness token of the namespace.
+    pub fn alive_all(&self) -> String {
+        format!("swarm/{}/alive/**", self.ns)
+    }
+
+    /// The whole namespace.
+    pub fn all(&self) -> String {
+        format!("swarm/{}/**", self.ns)
     }
 
     /// `swarm/{ns}/bench/ping` and `.../pong` — the bare ping-pong of `swarm bench lockstep`.

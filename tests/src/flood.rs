@@ -565,7 +565,7 @@ fn flood(net: &Net, done: &AtomicBool) -> Sent {
         connect: vec![net.endpoint.clone()],
         ..Default::default()
     };
-    let config = args.zenoh_config().expect("zenoh config");
+    let config = args.zenoh_config("flood").expect("zenoh config");
     // the launcher's router may not be up yet
     let session = loop {
         match zenoh::open(config.clone()).wait() {

@@ -8,14 +8,19 @@
 //! on; listeners bind only what `--listen` names; the endpoints are logged at
 //! start-up.
 
+pub mod secure;
+
 use anyhow::{bail, Context, Result};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 use swarm_proto::Keys;
 use zenoh::Session;
 
 /// Endpoint used when a process is given neither `--connect` nor `--listen`.
 pub const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
+
+/// The same with `--secure` (CONTRACT "Secured deployment").
+pub const DEFAULT_SECURE_ENDPOINT: &str = "tls/127.0.0.1:7447";
 
 /// The CONTRACT's network flags, shared by every binary.
 #[derive(clap::Args, Debug, Clone, Default)]
@@ -32,6 +37,16 @@ pub struct NetArgs {
     /// A Zenoh JSON5 configuration file (flags override its endpoints).
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Secured deployment: mutual TLS with the keys of this directory
+    /// (`swarm keys init DIR`); a router also enforces the access control
+    /// generated from its identities (docs/SECURITY.md).
+    #[arg(long, value_name = "DIR")]
+    pub secure: Option<PathBuf>,
+    /// The identity (certificate `DIR/NAME.pem`) presented with `--secure`;
+    /// by default the process's role: `agent-{id}`, `plant`, `coordinator`,
+    /// `router` for the launcher's router, `operator` for the operator's commands.
+    #[arg(long, value_name = "NAME", requires = "secure")]
+    pub identity: Option<String>,
 }
 
 /// The Zenoh mode a process runs in.
@@ -55,18 +70,57 @@ impl NetArgs {
         }
     }
 
-    /// Flags for a child process that should connect to `endpoint`.
-    pub fn child_args(ns: &str, endpoint: &str) -> Vec<String> {
-        vec![
+    /// Flags for a child process that should connect to `endpoint` (with
+    /// the same key directory when secured; the child presents its own role's
+    /// identity).
+    pub fn child_args(&self, endpoint: &str) -> Vec<String> {
+        let mut args = vec![
             "--ns".into(),
-            ns.into(),
+            self.ns.clone(),
             "--connect".into(),
             endpoint.into(),
-        ]
+        ];
+        if let Some(dir) = &self.secure {
+            args.push("--secure".into());
+            args.push(dir.display().to_string());
+        }
+        args
     }
 
-    /// Build the Zenoh configuration for these flags.
-    pub fn zenoh_config(&self) -> Result<zenoh::Config> {
+    /// The endpoint used when none is given: TCP, or TLS with `--secure`.
+    pub fn default_endpoint(&self) -> &'static str {
+        if self.secure.is_some() {
+            DEFAULT_SECURE_ENDPOINT
+        } else {
+            DEFAULT_ENDPOINT
+        }
+    }
+
+    /// The identity this process presents with `--secure`: `--identity`, else
+    /// `router` when it hosts the router under the name `swarm` (the
+    /// launcher), else `who` when that is a role with its own certificate
+    /// (`plant`, `coordinator`, `agent-{id}`), else `operator`.
+    pub fn identity(&self, who: &str) -> String {
+        if let Some(id) = &self.identity {
+            return id.clone();
+        }
+        let role = who == secure::PLANT
+            || who == secure::COORDINATOR
+            || who
+                .strip_prefix("agent-")
+                .is_some_and(|n| n.parse::<u32>().is_ok());
+        if role {
+            who.to_string()
+        } else if self.mode() == Mode::Router {
+            secure::ROUTER.to_string()
+        } else {
+            secure::OPERATOR.to_string()
+        }
+    }
+
+    /// Build the Zenoh configuration for these flags, as the process `who`
+    /// (its identity under `--secure`, see [`NetArgs::identity`]).
+    pub fn zenoh_config(&self, who: &str) -> Result<zenoh::Config> {
         let mut config = match &self.config {
             Some(path) => zenoh::Config::from_file(path)
                 .map_err(|e| anyhow::anyhow!("--config {}: {e}", path.display()))?,
@@ -97,7 +151,7 @@ impl NetArgs {
                     set(&mut config, "listen/endpoints", "[]".into())?;
                 }
                 let connect = if self.connect.is_empty() && !user_config {
-                    vec![DEFAULT_ENDPOINT.to_string()]
+                    vec![self.default_endpoint().to_string()]
                 } else {
                     self.connect.clone()
                 };
@@ -108,7 +162,44 @@ impl NetArgs {
                 set(&mut config, "connect/timeout_ms", "10000".into())?;
             }
         }
+        if let Some(dir) = &self.secure {
+            self.secure_config(&mut config, dir, who)?;
+        }
         Ok(config)
+    }
+
+    /// Mutual TLS with `dir`'s keys as `who`; a router adds the access control.
+    fn secure_config(&self, config: &mut zenoh::Config, dir: &Path, who: &str) -> Result<()> {
+        for e in self.listen.iter().chain(self.connect.iter()) {
+            if !e.starts_with("tls/") {
+                bail!("--secure: endpoint '{e}' is not TLS (use tls/HOST:PORT, e.g. {DEFAULT_SECURE_ENDPOINT})");
+            }
+        }
+        let identity = self.identity(who);
+        let files = secure::IdentityFiles::of(dir, &identity)?;
+        let path = |p: &Path| -> Result<String> {
+            let abs = std::fs::canonicalize(p).with_context(|| format!("--secure {}", p.display()))?;
+            let s = abs.to_str().with_context(|| format!("--secure: {} is not UTF-8", abs.display()))?;
+            Ok(format!("{s:?}"))
+        };
+        let set = |c: &mut zenoh::Config, key: &str, value: String| -> Result<()> {
+            c.insert_json5(key, &value)
+                .map_err(|e| anyhow::anyhow!("zenoh config {key}: {e}"))
+        };
+        let tls = "transport/link/tls";
+        set(config, &format!("{tls}/root_ca_certificate"), path(&files.ca)?)?;
+        set(config, &format!("{tls}/enable_mtls"), "true".into())?;
+        set(config, &format!("{tls}/connect_certificate"), path(&files.certificate)?)?;
+        set(config, &format!("{tls}/connect_private_key"), path(&files.private_key)?)?;
+        if self.mode() == Mode::Router {
+            set(config, &format!("{tls}/listen_certificate"), path(&files.certificate)?)?;
+            set(config, &format!("{tls}/listen_private_key"), path(&files.private_key)?)?;
+            let keys = self.keys()?;
+            let acl = secure::access_control(&keys, &secure::agent_ids_in(dir)?);
+            set(config, "access_control", acl.to_string())?;
+        }
+        tracing::info!(identity, dir = %dir.display(), "secured: mutual TLS");
+        Ok(())
     }
 
     /// Open the session, logging the mode and endpoints.
@@ -118,7 +209,7 @@ impl NetArgs {
                 bail!("invalid Zenoh endpoint '{e}' (expected e.g. tcp/127.0.0.1:7447)");
             }
         }
-        let config = self.zenoh_config()?;
+        let config = self.zenoh_config(who)?;
         let mode = self.mode();
         let session = tokio::time::timeout(Duration::from_secs(15), zenoh::open(config))
             .await
@@ -187,12 +278,12 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(a.mode(), Mode::Client);
-        let c = a.zenoh_config().unwrap();
+        let c = a.zenoh_config("t").unwrap();
         assert!(c.get_json("connect/endpoints").unwrap().contains("7447"));
         assert_eq!(c.get_json("scouting/multicast/enabled").unwrap(), "false");
         a.listen.push("tcp/127.0.0.1:7999".into());
         assert_eq!(a.mode(), Mode::Router);
-        let c = a.zenoh_config().unwrap();
+        let c = a.zenoh_config("t").unwrap();
         assert!(c.get_json("listen/endpoints").unwrap().contains("7999"));
     }
 }
