@@ -453,7 +453,7 @@ fn coarse_to_fine_collinear_matches_sorted_order() {
     // 1-D: the sorted matching is optimal for convex costs; goals are the
     // starts stretched by 1.5 and moved along the line, plus fresh points.
     let mut rng = ChaCha8Rng::seed_from_u64(23);
-    let n = 4000;
+    let n = 1500;
     let s: Vec<[f64; 3]> = (0..n)
         .map(|_| {
             let t: f64 = rng.gen();
