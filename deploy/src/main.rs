@@ -7,6 +7,7 @@ mod capt_dispatch;
 mod children;
 mod formation_cli;
 mod incident_cli;
+mod keys;
 mod launcher;
 mod plan;
 mod plot;
@@ -106,6 +107,11 @@ enum Cmd {
     Query {
         #[command(subcommand)]
         what: QueryCmd,
+    },
+    /// The keys of a secured deployment (`swarm keys init DIR`).
+    Keys {
+        #[command(subcommand)]
+        what: keys::KeysCmd,
     },
     /// Plan a minimum-snap trajectory through waypoints and print it as JSON
     /// (optionally plotting position, velocity and thrust into a PNG).
@@ -312,6 +318,14 @@ fn main() {
         }
         return;
     }
+    if let Cmd::Keys { what } = &cli.command {
+        // local files only: no runtime, no network
+        if let Err(e) = keys::main(what) {
+            eprintln!("error: {e:#}");
+            std::process::exit(1);
+        }
+        return;
+    }
     let rt = match tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
@@ -395,7 +409,7 @@ async fn run_command(command: Cmd) -> Result<bool> {
             bench::ping_pong_process(&net, role, count, payload_bytes).await?;
             Ok(true)
         }
-        Cmd::Plan(_) => unreachable!("handled before the runtime starts"),
+        Cmd::Plan(_) | Cmd::Keys { .. } => unreachable!("handled before the runtime starts"),
     }
 }
 
