@@ -54,7 +54,53 @@ fn twelve_agents_random_to_circle_then_hexagon_ellipse_line_square() {
         &["--no-coordinator"],
     )
     .expect("formation-shapes run");
-    check_safety(&run);
+    check_shapes(&run);
+
+    // The same run secured (CONTRACT "Secured deployment"): every link mutual
+    // TLS, the router's access control on. Lockstep makes the two runs the
+    // same flight; the spread between two unsecured runs of this scenario is
+    // below 1e-6 m in every figure (measured), so 1 mm / 1 % is wide.
+    let keys = tempdir("fshapes-keys").unwrap();
+    let init = std::process::Command::new(bin("swarm"))
+        .args(["keys", "init"])
+        .arg(&keys)
+        .args(["--agents", "12"])
+        .output()
+        .expect("swarm keys init");
+    assert!(init.status.success(), "swarm keys init: {init:?}");
+    let port = free_port();
+    let net = Net {
+        ns: format!("tfshapessecure{port}"),
+        endpoint: format!("tls/127.0.0.1:{port}"),
+    };
+    let scenario = shipped("formation-shapes").display().to_string();
+    let args: Vec<String> = ["up", "--scenario", &scenario, "--no-coordinator", "--secure"]
+        .iter()
+        .map(|s| s.to_string())
+        .chain([keys.display().to_string()])
+        .collect();
+    let secured = swarm_run_on(&args, "fshapes-secure", &net).expect("secured formation-shapes run");
+    check_shapes(&secured);
+    let (a, b) = (&run.summary, &secured.summary);
+    for k in ["collisions", "missed_ticks", "agents", "sim_time_s"] {
+        assert_eq!(a[k], b[k], "{k}: unsecured {a}, secured {b}");
+    }
+    let num = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+    let (sa, sb) = (num(a, "min_separation_m"), num(b, "min_separation_m"));
+    assert!((sa - sb).abs() <= 1e-3, "min separation: unsecured {sa} m, secured {sb} m");
+    let (ea, eb) = (num(a, "est_rmse_m"), num(b, "est_rmse_m"));
+    assert!((ea - eb).abs() <= 0.01 * ea, "est RMSE: unsecured {ea} m, secured {eb} m");
+    eprintln!(
+        "secured: real-time factor {:.2} (unsecured {:.2}), the same flight",
+        num(b, "realtime_factor"),
+        num(a, "realtime_factor")
+    );
+}
+
+/// The shape sequence of `formation-shapes`: safe, and every shape
+/// converged within its limit.
+fn check_shapes(run: &Run) {
+    check_safety(run);
     let tel = run.telemetry().expect("telemetry");
     let c = center();
     let steps = [
