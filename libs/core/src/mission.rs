@@ -340,8 +340,8 @@ mod tests {
     fn shipped_scenarios_give_the_commands_they_gave_before_and_round_trip() {
         // Recorded from the agent's former conversion of the scenario's own
         // action type (agent/src/onboard.rs at b117a91); the scenarios
-        // shipped since (circle-wind, hover-gust, minsnap-refined) were
-        // appended from this loader, the earlier lines unchanged.
+        // shipped since (circle-wind, hover-gust, minsnap-refined,
+        // hover-six) were added from this loader, the earlier lines unchanged.
         let before = include_str!("../testdata/shipped_mission_commands.txt");
         assert!(shipped_commands(false) == before, "commands changed");
         assert!(
