@@ -354,6 +354,7 @@ impl Telemetry {
 }
 
 pub mod flood;
+pub mod python;
 
 /// Formation measures on telemetry, against the slots of the
 /// agent's own shape code (`swarm_formation::Formation::slots`).

@@ -7,6 +7,7 @@ use anyhow::{Context, Result};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
+use swarm_tests::python::{python_with_requirements, skip_python, SKIP_PYTHON};
 use swarm_tests::*;
 
 fn f(v: &serde_json::Value) -> f64 {
@@ -289,65 +290,10 @@ fn small_query_is_answered_while_a_big_solve_runs(dir: &Path, small: &Path) {
     }
 }
 
-/// Opt-out for machines without Python: `SWARM_SKIP_PYTHON=1` skips the
-/// Python interoperability test (it says so on stderr); anything else runs it.
-const SKIP_PYTHON: &str = "SWARM_SKIP_PYTHON";
-
-/// A virtual environment with the example's requirements, cached in the
-/// target folder. Python 3 with `venv` and a reachable package index are
-/// required: without them this fails with what to install.
-fn python_with_requirements() -> Result<PathBuf> {
-    let venv = bin_dir().join("py-examples-venv");
-    let python = venv.join("bin/python");
-    let marker = venv.join("requirements.ok");
-    let req = workspace().join("docs/examples/requirements.txt");
-    let wanted =
-        std::fs::read_to_string(&req).with_context(|| format!("reading {}", req.display()))?;
-    if std::fs::read_to_string(&marker).ok().as_deref() == Some(wanted.as_str()) {
-        return Ok(python);
-    }
-    let hint = format!(
-        "install Python 3 with venv and pip (Debian: apt-get install python3-venv python3-pip), \
-         or set {SKIP_PYTHON}=1 to skip this test"
-    );
-    let made = Command::new("python3")
-        .args(["-m", "venv", "--clear"])
-        .arg(&venv)
-        .output()
-        .with_context(|| format!("python3 not found: {hint}"))?;
-    anyhow::ensure!(
-        made.status.success(),
-        "python3 -m venv failed ({}): {hint}\n{}",
-        made.status,
-        String::from_utf8_lossy(&made.stderr)
-    );
-    let installed = Command::new(&python)
-        .args([
-            "-m",
-            "pip",
-            "install",
-            "--quiet",
-            "--disable-pip-version-check",
-            "-r",
-        ])
-        .arg(&req)
-        .output()
-        .context("running pip in the venv")?;
-    anyhow::ensure!(
-        installed.status.success(),
-        "pip could not install {} ({}); a package index must be reachable, or set {SKIP_PYTHON}=1\n{}",
-        req.display(),
-        installed.status,
-        String::from_utf8_lossy(&installed.stderr)
-    );
-    std::fs::write(&marker, wanted)?;
-    Ok(python)
-}
-
 #[test]
 fn the_python_example_queries_the_service() {
     build();
-    if std::env::var(SKIP_PYTHON).is_ok_and(|v| v == "1") {
+    if skip_python() {
         eprintln!("{SKIP_PYTHON}=1: the Python interoperability test is skipped");
         return;
     }
