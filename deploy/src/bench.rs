@@ -9,6 +9,14 @@
 //! endpoint and spawns two processes of its own executable (the hidden
 //! `swarm bench-ping-pong` subcommand), a pinger in the plant's place and
 //! an echo in an agent's place.
+//!
+//! With `--secure`, every repetition of every size also runs secured, right
+//! after the unsecured run (interleaved, so that both see the same machine):
+//! mutual TLS on every link and the router's access control, with a fresh
+//! key directory (`swarm keys init`) for the largest size, or `--keys DIR`.
+//! The secured runs report the lockstep figures only: the bare ping-pong's
+//! bench keys are not in the access-control rules, and it stays a tcp
+//! reference.
 
 use crate::children::{self, Fleet};
 use crate::launcher::{self, RunOptions};
@@ -96,6 +104,81 @@ pub struct SizeRow {
     pub bare_p99_us_min: f64,
     pub bare_p99_us_max: f64,
     pub missed_ticks_max: f64,
+    /// The secured runs of the same size (`--secure` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub secure: Option<SecuredRow>,
+}
+
+/// One secured repetition: the lockstep figures of [`Repetition`].
+#[derive(Debug, Clone, Copy)]
+pub struct SecuredRepetition {
+    pub wall_time_s: f64,
+    pub realtime_factor: f64,
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub missed_ticks: u64,
+}
+
+/// The secured figures of one swarm size (`"secure"` in its JSON line):
+/// medians over the repetitions, `*_min` / `*_max` their spread.
+#[derive(Debug, Clone, Serialize)]
+pub struct SecuredRow {
+    pub realtime_factor: f64,
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub missed_ticks: f64,
+    pub repeat: usize,
+    pub wall_time_s: f64,
+    pub realtime_factor_min: f64,
+    pub realtime_factor_max: f64,
+    pub p50_us_min: f64,
+    pub p50_us_max: f64,
+    pub p99_us_min: f64,
+    pub p99_us_max: f64,
+    pub missed_ticks_max: f64,
+}
+
+impl SecuredRow {
+    pub fn of(agents: usize, reps: &[SecuredRepetition]) -> Result<SecuredRow> {
+        let col = |name: &str, f: fn(&SecuredRepetition) -> f64| -> Result<Spread> {
+            let v: Vec<f64> = reps.iter().map(f).collect();
+            Spread::of(&v)
+                .ok_or_else(|| anyhow!("{agents} agents, secured: no finite {name} in {v:?}"))
+        };
+        let rtf = col("real-time factor", |r| r.realtime_factor)?;
+        let wall = col("wall time", |r| r.wall_time_s)?;
+        let p50 = col("p50", |r| r.p50_us)?;
+        let p99 = col("p99", |r| r.p99_us)?;
+        let missed = col("missed ticks", |r| r.missed_ticks as f64)?;
+        Ok(SecuredRow {
+            realtime_factor: rtf.median,
+            p50_us: p50.median,
+            p99_us: p99.median,
+            missed_ticks: missed.median,
+            repeat: reps.len(),
+            wall_time_s: wall.median,
+            realtime_factor_min: rtf.min,
+            realtime_factor_max: rtf.max,
+            p50_us_min: p50.min,
+            p50_us_max: p50.max,
+            p99_us_min: p99.min,
+            p99_us_max: p99.max,
+            missed_ticks_max: missed.max,
+        })
+    }
+}
+
+/// `median (min–max)` with `d` decimals.
+fn spread_cell(m: f64, lo: f64, hi: f64, d: usize) -> String {
+    format!("{m:.d$} ({lo:.d$}–{hi:.d$})")
+}
+
+fn missed_cell(median: f64, max: f64) -> String {
+    if max == 0.0 {
+        "0".to_string()
+    } else {
+        format!("{median} (max {max})")
+    }
 }
 
 impl SizeRow {
@@ -133,7 +216,37 @@ impl SizeRow {
             bare_p99_us_min: b99.min,
             bare_p99_us_max: b99.max,
             missed_ticks_max: missed.max,
+            secure: None,
         })
+    }
+
+    /// One row of the secured-vs-unsecured table (`None` without secured runs).
+    pub fn secure_markdown(&self) -> Option<String> {
+        let s = self.secure.as_ref()?;
+        let r = spread_cell;
+        Some(format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} / {} |",
+            self.agents,
+            self.repeat,
+            r(
+                self.realtime_factor,
+                self.realtime_factor_min,
+                self.realtime_factor_max,
+                2
+            ),
+            r(
+                s.realtime_factor,
+                s.realtime_factor_min,
+                s.realtime_factor_max,
+                2
+            ),
+            r(self.p50_us, self.p50_us_min, self.p50_us_max, 0),
+            r(s.p50_us, s.p50_us_min, s.p50_us_max, 0),
+            r(self.p99_us, self.p99_us_min, self.p99_us_max, 0),
+            r(s.p99_us, s.p99_us_min, s.p99_us_max, 0),
+            missed_cell(self.missed_ticks, self.missed_ticks_max),
+            missed_cell(s.missed_ticks, s.missed_ticks_max),
+        ))
     }
 
     /// One Markdown table row: median (min–max) per figure.
@@ -172,6 +285,8 @@ impl SizeRow {
         )
     }
 }
+
+const SECURE_TABLE_HEAD: &str = "| agents | runs each | real-time factor, tcp | real-time factor, TLS + access control | sensor→command p50 µs, tcp | p50 µs, TLS | p99 µs, tcp | p99 µs, TLS | missed ticks tcp / TLS |\n|---|---|---|---|---|---|---|---|---|\n";
 
 const TABLE_HEAD: &str = "| agents | runs | wall s (median) | real-time factor | sensor→command p50 µs | p99 µs | bare ping-pong p50 µs | p99 µs | missed ticks |\n|---|---|---|---|---|---|---|---|---|\n";
 
@@ -382,10 +497,64 @@ pub struct LockstepBench {
     pub control_hz: f64,
     pub repeat: usize,
     pub out_root: PathBuf,
+    /// Also run every repetition secured (keys of `net.secure`, or fresh).
+    pub secure: bool,
 }
 
 /// Round trips of each bare ping-pong.
 const BARE_ROUND_TRIPS: usize = 2000;
+
+/// The flags of the secured runs: `net` with the key directory `keys`,
+/// listening on the `tls/` twin of each `tcp/` endpoint (the secured default
+/// endpoint without `--listen`).
+fn secured_net(net: &NetArgs, keys: &Path) -> Result<NetArgs> {
+    if !net.connect.is_empty() {
+        bail!("--secure: the benchmark hosts its own router (drop --connect)");
+    }
+    let mut s = net.clone();
+    s.secure = Some(keys.to_path_buf());
+    s.listen = net
+        .listen
+        .iter()
+        .map(|e| {
+            e.strip_prefix("tcp/")
+                .map(|addr| format!("tls/{addr}"))
+                .ok_or_else(|| anyhow!("--secure: --listen {e} is not a tcp/ endpoint"))
+        })
+        .collect::<Result<_>>()?;
+    if s.listen.is_empty() {
+        s.listen.push(s.default_endpoint().into());
+    }
+    Ok(s)
+}
+
+/// One lockstep run of `scenario` on `net` (no coordinator, no plot).
+async fn lockstep_run(
+    net: &NetArgs,
+    scenario: &Path,
+    out_root: &Path,
+    no_build: bool,
+) -> Result<(launcher::RunResult, swarm_proto::plant::Percentiles)> {
+    let opts = RunOptions {
+        net: net.clone(),
+        scenario: scenario.to_path_buf(),
+        agents: None,
+        rate: "max".into(),
+        out_root: out_root.to_path_buf(),
+        no_build,
+        no_coordinator: true,
+        no_plot: true,
+        progress: false,
+        agent_args: Vec::new(),
+    };
+    let r = launcher::run(opts).await?;
+    let lat = r
+        .report
+        .latency_us
+        .clone()
+        .ok_or_else(|| anyhow!("{}: the plant measured no latency", scenario.display()))?;
+    Ok((r, lat))
+}
 
 /// Run the benchmark; one [`SizeRow`] per swarm size.
 pub async fn lockstep(b: LockstepBench) -> Result<Vec<SizeRow>> {
@@ -395,13 +564,45 @@ pub async fn lockstep(b: LockstepBench) -> Result<Vec<SizeRow>> {
     let dir = std::env::temp_dir().join(format!("swarm-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let mut net = b.net.clone();
+    let given_keys = net.secure.take();
+    if given_keys.is_some() && !b.secure {
+        bail!("--keys DIR is for the secured runs of --secure");
+    }
     if net.listen.is_empty() {
         net.listen.push(launcher::DEFAULT_LISTEN.into());
     }
+    let mut fresh_keys = None;
+    let secure_net = if b.secure {
+        let keys = match given_keys {
+            Some(k) => k,
+            None => {
+                let k = dir.join("keys");
+                let agents = b.agents.iter().copied().max().unwrap_or(0);
+                let init = crate::keys::InitArgs {
+                    dir: k.clone(),
+                    agents: u32::try_from(agents).context("--agents")?,
+                    hosts: Vec::new(),
+                    force: true,
+                };
+                let now = time::OffsetDateTime::now_utc();
+                crate::keys::init(&init, now).context("creating the benchmark's keys")?;
+                eprintln!(
+                    "lockstep bench: secured runs with fresh keys in {}",
+                    k.display()
+                );
+                fresh_keys = Some(k.clone());
+                k
+            }
+        };
+        Some(secured_net(&b.net, &keys)?)
+    } else {
+        None
+    };
     let mut rows = Vec::new();
     for &n in &b.agents {
         let scenario = hover_scenario(n, b.duration_s, b.control_hz, &dir)?;
         let mut reps = Vec::new();
+        let mut secured = Vec::new();
         for k in 0..b.repeat {
             eprintln!(
                 "lockstep bench: {n} agents, {} s at {} Hz, run {}/{} ...",
@@ -410,24 +611,8 @@ pub async fn lockstep(b: LockstepBench) -> Result<Vec<SizeRow>> {
                 k + 1,
                 b.repeat
             );
-            let opts = RunOptions {
-                net: net.clone(),
-                scenario: scenario.clone(),
-                agents: None,
-                rate: "max".into(),
-                out_root: b.out_root.clone(),
-                no_build: k > 0 || !rows.is_empty(),
-                no_coordinator: true,
-                no_plot: true,
-                progress: false,
-                agent_args: Vec::new(),
-            };
-            let r = launcher::run(opts).await?;
-            let lat = r
-                .report
-                .latency_us
-                .clone()
-                .ok_or_else(|| anyhow!("{n} agents: the plant measured no latency"))?;
+            let no_build = k > 0 || !rows.is_empty();
+            let (r, lat) = lockstep_run(&net, &scenario, &b.out_root, no_build).await?;
             let bare = bare_ping_pong(&net, BARE_ROUND_TRIPS, &r.run_dir).await?;
             let rep = Repetition {
                 sim_time_s: r.summary.sim_time_s,
@@ -451,10 +636,40 @@ pub async fn lockstep(b: LockstepBench) -> Result<Vec<SizeRow>> {
                 rep.missed_ticks
             );
             reps.push(rep);
+            if let Some(snet) = &secure_net {
+                let (r, lat) = lockstep_run(snet, &scenario, &b.out_root, true).await?;
+                let rep = SecuredRepetition {
+                    wall_time_s: r.summary.wall_time_s,
+                    realtime_factor: r.summary.realtime_factor,
+                    p50_us: lat.p50,
+                    p99_us: lat.p99,
+                    missed_ticks: r.summary.missed_ticks,
+                };
+                eprintln!(
+                    "  secured: sim {:.1} s, wall {:.2} s, x{:.2}, sensor→command p50 {:.0} µs p99 {:.0} µs, missed {}",
+                    r.summary.sim_time_s,
+                    rep.wall_time_s,
+                    rep.realtime_factor,
+                    rep.p50_us,
+                    rep.p99_us,
+                    rep.missed_ticks
+                );
+                secured.push(rep);
+            }
         }
-        let row = SizeRow::of(n, b.duration_s, &reps)?;
+        let mut row = SizeRow::of(n, b.duration_s, &reps)?;
+        if secure_net.is_some() {
+            row.secure = Some(SecuredRow::of(n, &secured)?);
+        }
         eprintln!("  {}", row.markdown());
+        if let Some(line) = row.secure_markdown() {
+            eprintln!("  {line}");
+        }
         rows.push(row);
+    }
+    if let Some(k) = fresh_keys {
+        // throwaway keys: no private key outlives the benchmark
+        std::fs::remove_dir_all(&k).with_context(|| format!("removing {}", k.display()))?;
     }
     Ok(rows)
 }
@@ -465,6 +680,17 @@ pub fn lockstep_table(rows: &[SizeRow]) -> String {
     for r in rows {
         table.push_str(&r.markdown());
         table.push('\n');
+    }
+    let secured: Vec<String> = rows.iter().filter_map(SizeRow::secure_markdown).collect();
+    if !secured.is_empty() {
+        table.push_str(
+            "\nsecured (mutual TLS and access control) vs unsecured, runs interleaved:\n\n",
+        );
+        table.push_str(SECURE_TABLE_HEAD);
+        for line in secured {
+            table.push_str(&line);
+            table.push('\n');
+        }
     }
     table
 }
@@ -629,5 +855,73 @@ mod tests {
             "{}",
             row.markdown()
         );
+        // without --secure: no "secure" object, no second table
+        assert!(v.get("secure").is_none(), "{v}");
+        assert!(row.secure_markdown().is_none());
+        assert!(!lockstep_table(&[row]).contains("TLS"));
+    }
+
+    #[test]
+    fn secured_figures_sit_beside_the_unsecured_ones() {
+        let rep = |rtf: f64, p50: f64| Repetition {
+            sim_time_s: 5.0,
+            wall_time_s: 5.0 / rtf,
+            realtime_factor: rtf,
+            p50_us: p50,
+            p99_us: 2.0 * p50,
+            bare_p50_us: 100.0,
+            bare_p99_us: 300.0,
+            missed_ticks: 0,
+        };
+        let srep = |rtf: f64, p50: f64, missed: u64| SecuredRepetition {
+            wall_time_s: 5.0 / rtf,
+            realtime_factor: rtf,
+            p50_us: p50,
+            p99_us: 3.0 * p50,
+            missed_ticks: missed,
+        };
+        let mut row = SizeRow::of(1, 5.0, &[rep(4.0, 300.0), rep(5.0, 280.0)]).unwrap();
+        row.secure = Some(SecuredRow::of(1, &[srep(3.0, 400.0, 0), srep(3.5, 360.0, 4)]).unwrap());
+        let v = serde_json::to_value(&row).unwrap();
+        assert_eq!(v["realtime_factor"], 4.5, "{v}");
+        assert_eq!(v["secure"]["realtime_factor"], 3.25, "{v}");
+        assert_eq!(v["secure"]["p50_us"], 380.0, "{v}");
+        assert_eq!(v["secure"]["p99_us"], 1140.0, "{v}");
+        assert_eq!(v["secure"]["missed_ticks_max"], 4.0, "{v}");
+        let line = row.secure_markdown().unwrap();
+        assert!(
+            line.contains(
+                "| 4.50 (4.00–5.00) | 3.25 (3.00–3.50) | 290 (280–300) | 380 (360–400) |"
+            ),
+            "{line}"
+        );
+        assert!(line.ends_with("| 0 / 2 (max 4) |"), "{line}");
+        let table = lockstep_table(&[row]);
+        assert!(table.starts_with(TABLE_HEAD), "{table}");
+        assert!(table.contains(SECURE_TABLE_HEAD), "{table}");
+    }
+
+    #[test]
+    fn secured_runs_listen_on_the_tls_twin_of_each_endpoint() {
+        let keys = Path::new("/k");
+        let net = NetArgs {
+            listen: vec!["tcp/127.0.0.1:7500".into()],
+            ..Default::default()
+        };
+        let s = secured_net(&net, keys).unwrap();
+        assert_eq!(s.listen, ["tls/127.0.0.1:7500"]);
+        assert_eq!(s.secure.as_deref(), Some(keys));
+        let s = secured_net(&NetArgs::default(), keys).unwrap();
+        assert_eq!(s.listen, [swarm_net::DEFAULT_SECURE_ENDPOINT]);
+        let udp = NetArgs {
+            listen: vec!["udp/127.0.0.1:7500".into()],
+            ..Default::default()
+        };
+        assert!(secured_net(&udp, keys).is_err());
+        let client = NetArgs {
+            connect: vec!["tcp/127.0.0.1:7447".into()],
+            ..Default::default()
+        };
+        assert!(secured_net(&client, keys).is_err());
     }
 }

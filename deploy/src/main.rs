@@ -178,12 +178,24 @@ fn timeout_of(s: f64) -> Result<std::time::Duration> {
         .map_err(|_| anyhow::anyhow!("--timeout must be a positive number of seconds, got {s}"))
 }
 
+/// `swarm bench lockstep` renames the key-directory flag of [`NetArgs`]
+/// (`--secure DIR`) to `--keys DIR`: its own `--secure` asks for the secured runs.
+const LOCKSTEP_KEYS_HELP: &str = "With --secure: the key directory of the secured runs \
+     (`swarm keys init DIR --agents N`, N the largest size) instead of fresh keys";
+
 #[derive(Subcommand, Debug)]
 enum BenchCmd {
-    /// Lockstep real-time factor and sensor-to-command latency vs a bare Zenoh ping-pong.
+    /// Lockstep real-time factor and sensor-to-command latency vs a bare Zenoh ping-pong
+    /// (with `--secure`, each run also secured: mutual TLS and access control).
+    #[command(mut_arg("secure", |a| a.long("keys").help(LOCKSTEP_KEYS_HELP)))]
     Lockstep {
         #[command(flatten)]
         net: NetArgs,
+        /// Run every repetition of every size twice, unsecured and then
+        /// secured (mutual TLS on every link, the router's access control;
+        /// fresh keys in a temporary directory), and report both side by side.
+        #[arg(long = "secure")]
+        compare_secure: bool,
         /// Swarm sizes, comma separated.
         #[arg(long, default_value = "1,8,32,64", value_delimiter = ',')]
         agents: Vec<usize>,
@@ -510,6 +522,7 @@ async fn bench_command(what: BenchCmd) -> Result<bool> {
         }
         BenchCmd::Lockstep {
             net,
+            compare_secure,
             agents,
             duration,
             control_hz,
@@ -524,6 +537,7 @@ async fn bench_command(what: BenchCmd) -> Result<bool> {
                 control_hz,
                 repeat,
                 out_root: out,
+                secure: compare_secure,
             };
             bench_lockstep(bench, json).await?;
         }
