@@ -11,13 +11,11 @@ use std::path::Path;
 use std::process::Command;
 use swarm_tests::*;
 
-/// The binary crates (CONTRACT "Processes and binaries").
-const BINARY_CRATES: [&str; 4] = [
-    "swarm-deploy",
-    "swarm-plant",
-    "swarm-agent",
-    "swarm-coordinator",
-];
+/// The binary crates the launcher starts (CONTRACT "Processes and
+/// binaries"). The launcher's own crate, `swarm-deploy`, is not checked
+/// here: the README test below builds it with `cargo run -p swarm-deploy`,
+/// which resolves its features on its own and compiles it for real.
+const BINARY_CRATES: [&str; 3] = ["swarm-plant", "swarm-agent", "swarm-coordinator"];
 
 /// The commands of the README's quick-start block, comments stripped.
 fn quick_start_commands() -> Vec<String> {
@@ -88,7 +86,9 @@ fn the_quick_start_has_two_commands_and_ci_runs_the_second() {
 }
 
 /// Each binary crate compiles on its own (`cargo check -p X`: per-package
-/// feature resolution, as `cargo run -p X` resolves it). A check, not a
+/// feature resolution, as `cargo run -p X` resolves it; the feature pins
+/// in `libs/net/Cargo.toml` keep the three graphs' shared dependencies
+/// alike, so zenoh is checked once, not once per crate). A check, not a
 /// build: each package's feature set compiles its own variant of the
 /// dependency graph, and type-checking it is what finds a missing feature;
 /// the README test below links and runs the launcher's graph for real.
