@@ -175,7 +175,12 @@ fn check_keys(dir: &Path, opts: &RunOptions, scenario: &Scenario) -> Result<()> 
     if !opts.no_coordinator {
         names.push(secure::COORDINATOR.to_string());
     }
-    names.extend(scenario.vehicles.iter().map(|v| secure::agent_identity(v.id)));
+    names.extend(
+        scenario
+            .vehicles
+            .iter()
+            .map(|v| secure::agent_identity(v.id)),
+    );
     for n in &names {
         IdentityFiles::of(dir, n).with_context(|| format!("identity {n}"))?;
     }

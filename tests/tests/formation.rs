@@ -74,12 +74,19 @@ fn twelve_agents_random_to_circle_then_hexagon_ellipse_line_square() {
         endpoint: format!("tls/127.0.0.1:{port}"),
     };
     let scenario = shipped("formation-shapes").display().to_string();
-    let args: Vec<String> = ["up", "--scenario", &scenario, "--no-coordinator", "--secure"]
-        .iter()
-        .map(|s| s.to_string())
-        .chain([keys.display().to_string()])
-        .collect();
-    let secured = swarm_run_on(&args, "fshapes-secure", &net).expect("secured formation-shapes run");
+    let args: Vec<String> = [
+        "up",
+        "--scenario",
+        &scenario,
+        "--no-coordinator",
+        "--secure",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .chain([keys.display().to_string()])
+    .collect();
+    let secured =
+        swarm_run_on(&args, "fshapes-secure", &net).expect("secured formation-shapes run");
     check_shapes(&secured);
     let (a, b) = (&run.summary, &secured.summary);
     for k in ["collisions", "missed_ticks", "agents", "sim_time_s"] {
@@ -87,9 +94,15 @@ fn twelve_agents_random_to_circle_then_hexagon_ellipse_line_square() {
     }
     let num = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap_or(f64::NAN);
     let (sa, sb) = (num(a, "min_separation_m"), num(b, "min_separation_m"));
-    assert!((sa - sb).abs() <= 1e-3, "min separation: unsecured {sa} m, secured {sb} m");
+    assert!(
+        (sa - sb).abs() <= 1e-3,
+        "min separation: unsecured {sa} m, secured {sb} m"
+    );
     let (ea, eb) = (num(a, "est_rmse_m"), num(b, "est_rmse_m"));
-    assert!((ea - eb).abs() <= 0.01 * ea, "est RMSE: unsecured {ea} m, secured {eb} m");
+    assert!(
+        (ea - eb).abs() <= 0.01 * ea,
+        "est RMSE: unsecured {ea} m, secured {eb} m"
+    );
     eprintln!(
         "secured: real-time factor {:.2} (unsecured {:.2}), the same flight",
         num(b, "realtime_factor"),

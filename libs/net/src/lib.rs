@@ -178,8 +178,11 @@ impl NetArgs {
         let identity = self.identity(who);
         let files = secure::IdentityFiles::of(dir, &identity)?;
         let path = |p: &Path| -> Result<String> {
-            let abs = std::fs::canonicalize(p).with_context(|| format!("--secure {}", p.display()))?;
-            let s = abs.to_str().with_context(|| format!("--secure: {} is not UTF-8", abs.display()))?;
+            let abs =
+                std::fs::canonicalize(p).with_context(|| format!("--secure {}", p.display()))?;
+            let s = abs
+                .to_str()
+                .with_context(|| format!("--secure: {} is not UTF-8", abs.display()))?;
             Ok(format!("{s:?}"))
         };
         let set = |c: &mut zenoh::Config, key: &str, value: String| -> Result<()> {
@@ -187,13 +190,33 @@ impl NetArgs {
                 .map_err(|e| anyhow::anyhow!("zenoh config {key}: {e}"))
         };
         let tls = "transport/link/tls";
-        set(config, &format!("{tls}/root_ca_certificate"), path(&files.ca)?)?;
+        set(
+            config,
+            &format!("{tls}/root_ca_certificate"),
+            path(&files.ca)?,
+        )?;
         set(config, &format!("{tls}/enable_mtls"), "true".into())?;
-        set(config, &format!("{tls}/connect_certificate"), path(&files.certificate)?)?;
-        set(config, &format!("{tls}/connect_private_key"), path(&files.private_key)?)?;
+        set(
+            config,
+            &format!("{tls}/connect_certificate"),
+            path(&files.certificate)?,
+        )?;
+        set(
+            config,
+            &format!("{tls}/connect_private_key"),
+            path(&files.private_key)?,
+        )?;
         if self.mode() == Mode::Router {
-            set(config, &format!("{tls}/listen_certificate"), path(&files.certificate)?)?;
-            set(config, &format!("{tls}/listen_private_key"), path(&files.private_key)?)?;
+            set(
+                config,
+                &format!("{tls}/listen_certificate"),
+                path(&files.certificate)?,
+            )?;
+            set(
+                config,
+                &format!("{tls}/listen_private_key"),
+                path(&files.private_key)?,
+            )?;
             let keys = self.keys()?;
             let acl = secure::access_control(&keys, &secure::agent_ids_in(dir)?);
             set(config, "access_control", acl.to_string())?;

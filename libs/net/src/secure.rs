@@ -149,23 +149,41 @@ pub fn access_control(keys: &Keys, agent_ids: &[u32]) -> Value {
         "read",
         ing,
         &["declare_subscriber"],
-        &[keys.agent_state_all(), keys.plant_clock(), keys.plant_events()],
+        &[
+            keys.agent_state_all(),
+            keys.plant_clock(),
+            keys.plant_events(),
+        ],
     ));
-    rules.push(rule("query-coordinator", ing, &["query"], &[keys.coordinator_all()]));
+    rules.push(rule(
+        "query-coordinator",
+        ing,
+        &["query"],
+        &[keys.coordinator_all()],
+    ));
     rules.push(rule(
         "watch-liveliness",
         ing,
         &["declare_liveliness_subscriber", "liveliness_query"],
         &[keys.alive_all()],
     ));
-    let common = ["egress-all", "read", "query-coordinator", "watch-liveliness"];
+    let common = [
+        "egress-all",
+        "read",
+        "query-coordinator",
+        "watch-liveliness",
+    ];
 
     // The plant.
     rules.push(rule(
         "plant-publish",
         ing,
         &["put"],
-        &[keys.agent_sensors_all(), keys.plant_clock(), keys.plant_events()],
+        &[
+            keys.agent_sensors_all(),
+            keys.plant_clock(),
+            keys.plant_events(),
+        ],
     ));
     rules.push(rule(
         "plant-listen",
@@ -179,12 +197,22 @@ pub fn access_control(keys: &Keys, agent_ids: &[u32]) -> Value {
         &["declare_queryable", "reply"],
         &[keys.plant_control()],
     ));
-    rules.push(rule("plant-token", ing, &["liveliness_token"], &[keys.plant_alive()]));
+    rules.push(rule(
+        "plant-token",
+        ing,
+        &["liveliness_token"],
+        &[keys.plant_alive()],
+    ));
     let s = subject("plant".into(), PLANT);
     policies.push(policy(
         s,
         &common,
-        &["plant-publish", "plant-listen", "plant-control", "plant-token"],
+        &[
+            "plant-publish",
+            "plant-listen",
+            "plant-control",
+            "plant-token",
+        ],
     ));
 
     // The coordinator.
@@ -235,9 +263,18 @@ pub fn access_control(keys: &Keys, agent_ids: &[u32]) -> Value {
             keys.incident(),
         ],
     ));
-    rules.push(rule("operator-control", ing, &["query"], &[keys.plant_control()]));
+    rules.push(rule(
+        "operator-control",
+        ing,
+        &["query"],
+        &[keys.plant_control()],
+    ));
     let s = subject("operator".into(), OPERATOR);
-    policies.push(policy(s, &common, &["operator-command", "operator-control"]));
+    policies.push(policy(
+        s,
+        &common,
+        &["operator-command", "operator-control"],
+    ));
 
     // Another router of the deployment relays for its own clients.
     rules.push(rule("router-all", ing, &ALL_MESSAGES, &[keys.all()]));
@@ -251,7 +288,11 @@ pub fn access_control(keys: &Keys, agent_ids: &[u32]) -> Value {
             &format!("{own}-publish"),
             ing,
             &["put"],
-            &[keys.agent_actuators(id), keys.agent_state(id), keys.cell_state_all()],
+            &[
+                keys.agent_actuators(id),
+                keys.agent_state(id),
+                keys.cell_state_all(),
+            ],
         ));
         rules.push(rule(
             &format!("{own}-listen"),
@@ -311,15 +352,19 @@ mod tests {
             .iter()
             .map(|s| s["cert_common_names"][0].as_str().unwrap().to_string())
             .collect();
-        for n in ["plant", "coordinator", "operator", "router", "agent-0", "agent-3"] {
+        for n in [
+            "plant",
+            "coordinator",
+            "operator",
+            "router",
+            "agent-0",
+            "agent-3",
+        ] {
             assert!(names.iter().any(|x| x == n), "{n} missing from {names:?}");
         }
         // agent-3 may publish its own state, not agent 0's.
         let rules = acl["rules"].as_array().unwrap();
-        let pubs = rules
-            .iter()
-            .find(|r| r["id"] == "agent-3-publish")
-            .unwrap();
+        let pubs = rules.iter().find(|r| r["id"] == "agent-3-publish").unwrap();
         let keys3: Vec<&str> = pubs["key_exprs"]
             .as_array()
             .unwrap()
