@@ -23,30 +23,32 @@ pub fn bin_dir() -> PathBuf {
         .to_path_buf()
 }
 
-/// Build every binary once per test process.
+/// Build every binary once per test process, in release: the end-to-end
+/// tests run the binaries users run (the README's quick start is a release
+/// build), and a cold `cargo test --workspace` compiles the release graph
+/// once for both (the quick-start test's `cargo run --release` reuses it),
+/// while the lockstep runs go about three times faster than on the test
+/// profile's binaries. Benchmarks (`cargo bench`) use their own profile.
 pub fn build() -> &'static PathBuf {
     static BUILT: OnceLock<PathBuf> = OnceLock::new();
     BUILT.get_or_init(|| {
-        let dir = bin_dir();
-        let profile = match dir.file_name().and_then(|s| s.to_str()) {
-            Some("debug") => "dev".to_string(),
-            Some(p) => p.to_string(),
-            None => "dev".to_string(),
+        let own = bin_dir();
+        let (dir, profile) = match own.file_name().and_then(|s| s.to_str()) {
+            Some("debug") | None => (own.with_file_name("release"), "release".to_string()),
+            Some(p) => (own.clone(), p.to_string()),
         };
         let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
         let status = swarm_core::cargo_env::scrub_package_environment(&mut Command::new(cargo))
             .current_dir(workspace())
-            // `--workspace --all-targets` resolves features exactly as
-            // `cargo test --workspace` does (dev-dependencies included), so
-            // the binaries reuse the dependencies that run just compiled; a
-            // `--bins -p ...` build resolves a different feature set and
-            // rebuilds zenoh and its whole graph a second time.
+            // `--workspace --bins` resolves the features the README's
+            // `cargo run --release -p swarm-deploy` resolves for the
+            // dependencies, so the two share one release graph.
             .args([
                 "build",
                 "--profile",
                 &profile,
                 "--workspace",
-                targets(&profile),
+                "--bins",
                 "--quiet",
             ])
             .status()
@@ -54,19 +56,6 @@ pub fn build() -> &'static PathBuf {
         assert!(status.success(), "cargo build of the binaries failed");
         dir
     })
-}
-
-/// What [`build`] builds: under the test profile every target (so that
-/// the binaries reuse what `cargo test --workspace` just compiled); under
-/// the release profile of a benchmark only the binaries, as
-/// `cargo build --workspace --release --bins` does, without compiling
-/// every test in release.
-fn targets(profile: &str) -> &'static str {
-    if profile == "dev" || profile == "test" {
-        "--all-targets"
-    } else {
-        "--bins"
-    }
 }
 
 pub fn bin(name: &str) -> PathBuf {
